@@ -1,0 +1,66 @@
+"""The plant description every model provides (python-control style: named signals, params)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Plant:
+    """A continuous-time plant ``x' = rhs(t, x, u, w, p)`` with named signals.
+
+    Attributes
+    ----------
+    name, description
+        Registry name and one line for ``smric plugins``.
+    states, inputs, outputs, disturbances, measurements
+        Signal names.  ``measurements`` is what :attr:`measure` writes for the controller.
+    params
+        Nominal physical parameters, in the order the kernels index them.
+    rhs, measure
+        Kernels with the signatures of :mod:`plants.kernels`.
+    x0
+        Default initial state.
+    u_min, u_max
+        Actuator limits (the plant's Table-2 style saturation).
+    safe_output
+        The input that leaves the plant safe (written on every stop).
+    output_index
+        Which entries of ``x`` are the outputs ``y`` (positions for mechanical plants).
+    """
+
+    name: str
+    description: str
+    states: tuple[str, ...]
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    disturbances: tuple[str, ...]
+    measurements: tuple[str, ...]
+    params: dict[str, float]
+    rhs: Callable[..., None]
+    measure: Callable[..., None]
+    x0: tuple[float, ...]
+    u_min: tuple[float, ...]
+    u_max: tuple[float, ...]
+    output_index: tuple[int, ...]
+    safe_output: tuple[float, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        if not self.safe_output:
+            object.__setattr__(self, "safe_output", tuple(0.0 for _ in self.inputs))
+
+    @property
+    def n_states(self) -> int:
+        return len(self.states)
+
+    def param_vector(self, overrides: dict[str, float] | None = None) -> np.ndarray:
+        """Parameters as the float64 vector the kernels take, with ``overrides`` applied."""
+        values = dict(self.params)
+        for key, value in (overrides or {}).items():
+            if key not in values:
+                raise KeyError(key)
+            values[key] = float(value)
+        return np.array(list(values.values()), dtype=np.float64)

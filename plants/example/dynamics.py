@@ -1,0 +1,43 @@
+"""Dynamics of the numerical example (1), parametrised for Monte Carlo.
+
+``x1' = -a1 x1 + a2 x1 x2 + a3 x3 + kw1 w1``
+``x2' = a4 sin x1 + a5 x2^2 + a6 x4 + kw2 w2``
+``x3' = x4 + b1 u1``,  ``x4' = b2 u2``,  ``y = (x1, x2)``.
+
+All parameters are 1 nominally, which gives the paper's plant.  The expressions keep the
+operation order of ``shared/bench/reference_loop.c`` so that the nominal plant reproduces the C
+reference bit for bit (a factor 1.0 is exact in IEEE arithmetic).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from plants.kernels import MEASURE, RHS, kernel
+
+#: Parameter names, in kernel order.
+PARAM_NAMES = ("a1", "a2", "a3", "a4", "a5", "a6", "b1", "b2", "kw1", "kw2")
+
+
+@kernel(RHS)
+def rhs(t: float, x: np.ndarray, u: np.ndarray, w: np.ndarray, p: np.ndarray, dx: np.ndarray) -> None:
+    """State derivative of plant (1)."""
+    x1 = x[0]
+    x2 = x[1]
+    dx[0] = -p[0] * x1 + p[1] * (x1 * x2) + p[2] * x[2] + p[8] * w[0]
+    dx[1] = p[3] * math.sin(x1) + p[4] * (x2 * x2) + p[5] * x[3] + p[9] * w[1]
+    dx[2] = x[3] + p[6] * u[0]
+    dx[3] = p[7] * u[1]
+
+
+@kernel(MEASURE)
+def measure(t: float, x: np.ndarray, dx: np.ndarray, p: np.ndarray, m: np.ndarray) -> None:
+    """Full state plus an ideal differentiator of the outputs: ``m = (x1..x4, y1', y2')``."""
+    m[0] = x[0]
+    m[1] = x[1]
+    m[2] = x[2]
+    m[3] = x[3]
+    m[4] = dx[0]
+    m[5] = dx[1]

@@ -1,0 +1,214 @@
+"""The four controllers of the numerical example (Section II), SPEC section 2.
+
+Every law acts on the *nominal* model of plant (1): ``f1 = -x1 + x1 x2 + x3``,
+``f2 = sin x1 + x2^2 + x4``.  The measurement vector is ``m = (x1..x4, y1', y2')``; the
+reference vector is ``ref = (r1, r2, r1', r2', r1'', r2'')``.
+
+* ``ndobc`` (12): ``u = A^-1 [-b + v + Gamma w_hat]`` with the NDOB (9)-(11), ``A = I``.
+* ``ndob-ismc`` (18): the same plus ``-beta sgn sigma``; ``sigma`` of (17) uses the *nominal*
+  error derivative ``f - r'`` and ``w_hat`` supplies the disturbance part.
+* ``ismc`` (21)-(23): ``sigma`` of (20) on the *measured* error derivative; ``u_eq`` from
+  ``sigma' = 0`` with ``w = 0``.  Row 2 is the derived one (the printed (22) puts ``c3`` on
+  ``f1``): ``u_eq2 = -cos(x1) f1 - (2 x2 + c3) f2 - c4 x2 + r2'' + c3 r2' + c4 r2``.
+* ``ric-ismc`` (24)-(25): ``ismc`` plus ``u_est = -eta sigma``.
+
+The derivations are checked in ``tests/test_equivalent_control.py`` against finite differences
+of the plant, not against these formulas.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from plants.kernels import CTRL_DERIV, CTRL_INIT, CTRL_OUTPUT, kernel
+from smric_cli.controllers.base import SWITCHING, ControllerSpec, ControlLaw
+from smric_cli.controllers.switching import switch
+
+# ----------------------------------------------------------------------------------------------
+# NDOB-based laws.  Gain vector: c11 c10 c21 c20 l beta1 beta2 switching phi.
+# States: zw1 zw2 (observer), s1 s2 (integrals of e; unused by ndobc).
+# ----------------------------------------------------------------------------------------------
+
+
+@kernel(CTRL_INIT)
+def _ndob_init(m: np.ndarray, ref: np.ndarray, g: np.ndarray, xc: np.ndarray) -> None:
+    # z(0) = -lambda(x(0)) so that w_hat(0) = 0.
+    xc[0] = -g[4] * m[0]
+    xc[1] = -g[4] * m[1]
+    xc[2] = 0.0
+    xc[3] = 0.0
+
+
+@kernel(CTRL_OUTPUT)
+def _ndob_output(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
+                 u: np.ndarray, diag: np.ndarray) -> None:
+    x1 = m[0]
+    x2 = m[1]
+    x4 = m[3]
+    c11 = g[0]
+    c10 = g[1]
+    c21 = g[2]
+    c20 = g[3]
+    f1 = -x1 + x1 * x2 + m[2]
+    f2 = math.sin(x1) + x2 * x2 + x4
+    cx1 = math.cos(x1)
+    w1 = xc[0] + g[4] * x1  # w_hat = z + lambda(x)
+    w2 = xc[1] + g[4] * x2
+    e1 = x1 - ref[0]
+    e2 = x2 - ref[1]
+    b1 = (x2 - 1.0) * f1 + x1 * f2 + x4  # (14)
+    b2 = f1 * cx1 + 2.0 * x2 * f2
+    v1 = ref[4] - c11 * (f1 - ref[2]) - c10 * e1  # (15), generalised to moving references
+    v2 = ref[5] - c21 * (f2 - ref[3]) - c20 * e2
+    gw1 = (1.0 - x2 - c11) * w1 - x1 * w2  # Gamma(x) w_hat, (16)
+    gw2 = -cx1 * w1 - (c21 + 2.0 * x2) * w2
+    u[0] = -b1 + v1 + gw1
+    u[1] = -b2 + v2 + gw2
+    diag[2] = w1
+    diag[3] = w2
+    if g[9] != 0.0:  # ndob-ismc: sigma of (17) and the switching term (19)
+        s1 = (f1 - ref[2]) + c11 * e1 + c10 * xc[2] + w1
+        s2 = (f2 - ref[3]) + c21 * e2 + c20 * xc[3] + w2
+        u[0] -= g[5] * switch(s1, g[7], g[8])
+        u[1] -= g[6] * switch(s2, g[7], g[8])
+        diag[0] = s1
+        diag[1] = s2
+        diag[4] = 0.5 * (s1 * s1 + s2 * s2)
+    else:
+        diag[0] = math.nan
+        diag[1] = math.nan
+        diag[4] = math.nan
+
+
+@kernel(CTRL_DERIV)
+def _ndob_deriv(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
+                dxc: np.ndarray) -> None:
+    x1 = m[0]
+    x2 = m[1]
+    f1 = -x1 + x1 * x2 + m[2]
+    f2 = math.sin(x1) + x2 * x2 + m[3]
+    lg = g[4]
+    # (11): z' = -l [p (lambda + z) + f + g u]; g u has no x1, x2 component.
+    dxc[0] = -lg * (lg * x1 + xc[0] + f1)
+    dxc[1] = -lg * (lg * x2 + xc[1] + f2)
+    dxc[2] = x1 - ref[0]
+    dxc[3] = x2 - ref[1]
+
+
+def _build_ndob(name: str, switching: bool) -> Any:
+    def build(gains: dict[str, float], options: dict[str, Any]) -> ControlLaw:
+        g = {k: gains[k] for k in ("c11", "c10", "c21", "c20", "l")}
+        g["beta1"] = gains.get("beta1", 0.0) if switching else 0.0
+        g["beta2"] = gains.get("beta2", 0.0) if switching else 0.0
+        g["switching"] = SWITCHING[options.get("switching", "sgn")]
+        g["phi"] = float(options.get("phi", 1.0))
+        g["smc"] = 1.0 if switching else 0.0
+        return ControlLaw(
+            name=name, gains=g, states=("zw1", "zw2", "int_e1", "int_e2"),
+            diagnostics=("sigma1", "sigma2", "dhat1", "dhat2", "V"),
+            init=_ndob_init, output=_ndob_output, deriv=_ndob_deriv, needs_ydot=False,
+            estimates="w (NDOB estimate of the mismatched disturbance)")
+    return build
+
+
+# ----------------------------------------------------------------------------------------------
+# I-SMC based laws.  Gain vector: c1 c2 c3 c4 beta1 beta2 eta11 eta12 eta21 eta22 switching phi
+# surface (0: measured e', 1: nominal e').  States: s1 s2 (integrals of e).
+# ----------------------------------------------------------------------------------------------
+
+
+@kernel(CTRL_INIT)
+def _ismc_init(m: np.ndarray, ref: np.ndarray, g: np.ndarray, xc: np.ndarray) -> None:
+    xc[0] = 0.0
+    xc[1] = 0.0
+
+
+@kernel(CTRL_OUTPUT)
+def _ismc_output(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
+                 u: np.ndarray, diag: np.ndarray) -> None:
+    x1 = m[0]
+    x2 = m[1]
+    x4 = m[3]
+    c1 = g[0]
+    c2 = g[1]
+    c3 = g[2]
+    c4 = g[3]
+    f1 = -x1 + x1 * x2 + m[2]
+    f2 = math.sin(x1) + x2 * x2 + x4
+    if g[12] == 0.0:  # measured error derivative (20)
+        ed1 = m[4] - ref[2]
+        ed2 = m[5] - ref[3]
+    else:  # nominal error derivative (the benchmark workload)
+        ed1 = f1 - ref[2]
+        ed2 = f2 - ref[3]
+    s1 = ed1 + c1 * (x1 - ref[0]) + c2 * xc[0]
+    s2 = ed2 + c3 * (x2 - ref[1]) + c4 * xc[1]
+    # (22), row 2 as derived (c3 on f2); the trailing reference terms are zero for r = 0.
+    ueq1 = (1.0 - x2 - c1) * f1 - x1 * f2 - x4 - c2 * x1 + (ref[4] + c1 * ref[2] + c2 * ref[0])
+    ueq2 = -math.cos(x1) * f1 - (2.0 * x2 + c3) * f2 - c4 * x2 + (ref[5] + c3 * ref[3] + c4 * ref[1])
+    est1 = -(g[6] * s1 + g[7] * s2)  # (25); zero for ismc
+    est2 = -(g[8] * s1 + g[9] * s2)
+    u[0] = ueq1 - g[4] * switch(s1, g[10], g[11]) + est1
+    u[1] = ueq2 - g[5] * switch(s2, g[10], g[11]) + est2
+    diag[0] = s1
+    diag[1] = s2
+    diag[2] = est1
+    diag[3] = est2
+    diag[4] = 0.5 * (s1 * s1 + s2 * s2)
+
+
+@kernel(CTRL_DERIV)
+def _ismc_deriv(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
+                dxc: np.ndarray) -> None:
+    dxc[0] = m[0] - ref[0]
+    dxc[1] = m[1] - ref[1]
+
+
+def _build_ismc(name: str, ric: bool) -> Any:
+    def build(gains: dict[str, float], options: dict[str, Any]) -> ControlLaw:
+        g = {k: gains[k] for k in ("c1", "c2", "c3", "c4", "beta1", "beta2")}
+        for k in ("eta11", "eta12", "eta21", "eta22"):
+            g[k] = gains[k] if ric else 0.0
+        g["switching"] = SWITCHING[options.get("switching", "sgn")]
+        g["phi"] = float(options.get("phi", 1.0))
+        g["surface"] = 0.0 if options.get("surface", "measured") == "measured" else 1.0
+        return ControlLaw(
+            name=name, gains=g, states=("int_e1", "int_e2"),
+            diagnostics=("sigma1", "sigma2", "dhat1", "dhat2", "V"),
+            init=_ismc_init, output=_ismc_output, deriv=_ismc_deriv,
+            needs_ydot=g["surface"] == 0.0,
+            estimates="u_est = -eta sigma (RIC compensation of the lumped matched disturbance)" if ric else "")
+    return build
+
+
+_SW = {"switching": "sgn", "phi": 0.05}
+_SW_CHOICES = {"switching": tuple(SWITCHING)}
+_EX = ("example",)
+
+NDOBC = ControllerSpec(
+    name="ndobc", description="baseline NDOB control (12), no SMC", plants=_EX,
+    gains={"c11": 5.0, "c10": 4.0, "c21": 7.0, "c20": 6.0, "l": 50.0},
+    build_law=_build_ndob("ndobc", switching=False))
+
+NDOB_ISMC = ControllerSpec(
+    name="ndob-ismc", description="NDOB-based integral SMC (17)-(19)", plants=_EX,
+    gains={"c11": 5.0, "c10": 4.0, "c21": 7.0, "c20": 6.0, "l": 50.0, "beta1": 2.0, "beta2": 2.0},
+    options=_SW, choices=_SW_CHOICES, build_law=_build_ndob("ndob-ismc", switching=True))
+
+ISMC = ControllerSpec(
+    name="ismc", description="baseline integral SMC (20)-(23), no observer", plants=_EX,
+    gains={"c1": 5.0, "c2": 4.0, "c3": 7.0, "c4": 6.0, "beta1": 2.0, "beta2": 2.0},
+    options={**_SW, "surface": "measured"},
+    choices={**_SW_CHOICES, "surface": ("measured", "nominal")},
+    build_law=_build_ismc("ismc", ric=False))
+
+RIC_ISMC = ControllerSpec(
+    name="ric-ismc", description="RIC-based integral SMC (24)-(25)", plants=_EX,
+    gains={"c1": 5.0, "c2": 4.0, "c3": 7.0, "c4": 6.0, "beta1": 2.0, "beta2": 2.0,
+           "eta11": 50.0, "eta12": 0.0, "eta21": 0.0, "eta22": 50.0},
+    options={**_SW, "surface": "measured"},
+    choices={**_SW_CHOICES, "surface": ("measured", "nominal")},
+    build_law=_build_ismc("ric-ismc", ric=True))

@@ -1,0 +1,165 @@
+"""``simulate``: one closed-loop run, returning one :class:`SimResponse` (python-control style)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from plants.base import Plant
+from plants.kernels import is_compiled
+from smric_cli.controllers.base import ControlLaw
+from smric_cli.errors import ConfigError
+from smric_cli.signals import Signal, table
+from smric_cli.sim import loops
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything about a run except the plant and controller.
+
+    Attributes
+    ----------
+    duration
+        Simulated time [s].
+    period
+        Controller period ``dt`` [s]; ``0`` for a continuous controller (recomputed every stage).
+    substeps
+        RK4 plant steps per controller period (or the step is ``period / substeps``).
+    step
+        RK4 step for a continuous controller (``period == 0``) [s].
+    disturbances, references
+        One signal per plant disturbance and per output.
+    x0, params
+        Initial state and the plant parameter vector actually simulated.
+    """
+
+    duration: float
+    period: float
+    substeps: int
+    disturbances: Sequence[Signal]
+    references: Sequence[Signal]
+    x0: np.ndarray
+    params: np.ndarray
+    step: float = 1e-4
+
+    def check(self, plant: Plant) -> None:
+        """Raise :class:`ConfigError` for a scenario that cannot run on ``plant``."""
+        for name, value in (("duration", self.duration), ("period", self.period), ("step", self.step)):
+            if not math.isfinite(value) or value < 0 or (name != "period" and value == 0):
+                raise ConfigError(f"must be a positive finite number, got {value}", f"sim.{name}")
+        if self.substeps < 1:
+            raise ConfigError(f"must be an integer >= 1, got {self.substeps}", "sim.substeps")
+        if len(self.disturbances) != len(plant.disturbances):
+            raise ConfigError(f"needs {len(plant.disturbances)} channels {plant.disturbances}", "disturbance")
+        if len(self.references) != len(plant.outputs):
+            raise ConfigError(f"needs {len(plant.outputs)} channels {plant.outputs}", "reference")
+        if self.x0.shape != (plant.n_states,) or not np.all(np.isfinite(self.x0)):
+            raise ConfigError(f"needs {plant.n_states} finite values", "plant.x0")
+
+
+@dataclass
+class SimResponse:
+    """The result of :func:`simulate`: one row per controller tick.
+
+    ``completed`` is False when the run stopped early because the state went non-finite; the
+    rows up to ``len(t)`` are what was computed.
+    """
+
+    plant: Plant
+    law: ControlLaw
+    scenario: Scenario
+    t: np.ndarray
+    x: np.ndarray
+    m: np.ndarray
+    xc: np.ndarray
+    u_cmd: np.ndarray
+    u: np.ndarray
+    diag: np.ndarray
+    w: np.ndarray
+    ref: np.ndarray
+    completed: bool = True
+    message: str = ""
+    compiled: bool = True
+    extra: dict[str, object] = field(default_factory=dict)
+
+    @property
+    def y(self) -> np.ndarray:
+        return self.x[:, list(self.plant.output_index)]
+
+
+def simulate(plant: Plant, law: ControlLaw, scenario: Scenario) -> SimResponse:
+    """Run ``law`` on ``plant`` for ``scenario`` with a sampled (ZOH) controller.
+
+    The plant takes ``scenario.substeps`` RK4 steps of ``period / substeps`` per controller tick;
+    the controller's internal state advances by forward Euler over the period.  Deterministic.
+    """
+    scenario.check(plant)
+    if scenario.period <= 0:
+        raise ConfigError("a logged simulation needs a controller period > 0 (0 is for benchmarks)",
+                          "controller.period")
+    n_rows = int(round(scenario.duration / scenario.period)) + 1
+    n_steps = (n_rows - 1) * scenario.substeps
+    h = scenario.period / scenario.substeps
+    ny, nu, nx = len(plant.outputs), len(plant.inputs), plant.n_states
+    t_steps = np.arange(n_steps + 1) * h
+    stage_t = np.empty(3 * n_steps + 1)
+    stage_t[0:3 * n_steps:3] = t_steps[:-1]
+    stage_t[1:3 * n_steps:3] = t_steps[:-1] + 0.5 * h
+    stage_t[2:3 * n_steps:3] = t_steps[:-1] + h
+    stage_t[-1] = t_steps[-1]
+    wtab = np.ascontiguousarray(table(scenario.disturbances, stage_t))
+    t = np.arange(n_rows) * scenario.period
+    rtab = np.ascontiguousarray(table(scenario.references, t, orders=3))
+    X = np.zeros((n_rows, nx))
+    M = np.zeros((n_rows, len(plant.measurements)))
+    UC = np.zeros((n_rows, nu))
+    U = np.zeros((n_rows, nu))
+    D = np.full((n_rows, len(law.diagnostics)), np.nan)
+    XC = np.zeros((n_rows, len(law.states)))
+    compiled = all(is_compiled(f) for f in (plant.rhs, plant.measure, law.init, law.output, law.deriv))
+    loop = loops.sampled_loop if compiled else loops.sampled_loop_py
+    lo = np.array(plant.u_min, dtype=np.float64)
+    hi = np.array(plant.u_max, dtype=np.float64)
+    with np.errstate(all="ignore"):
+        done = loop(plant.rhs, plant.measure, law.init, law.output, law.deriv,
+                    np.asarray(scenario.x0, dtype=np.float64), scenario.params, law.gain_vector,
+                    len(law.states), len(law.diagnostics), wtab, rtab, scenario.substeps, h,
+                    law.needs_ydot, lo, hi, X, M, UC, U, D, XC)
+    ok = done == n_rows
+    message = "" if ok else f"state or control went non-finite at t = {done * scenario.period:.6g} s; " \
+                            f"{done} of {n_rows} rows kept"
+    keep = slice(0, done)
+    return SimResponse(plant=plant, law=law, scenario=scenario, t=t[keep], x=X[keep], m=M[keep],
+                       xc=XC[keep], u_cmd=UC[keep], u=U[keep], diag=D[keep],
+                       w=wtab[0:3 * n_steps + 1:3 * scenario.substeps][keep], ref=rtab[keep],
+                       completed=ok, message=message, compiled=compiled)
+
+
+def simulate_continuous(plant: Plant, law: ControlLaw, scenario: Scenario) -> np.ndarray:
+    """Integrate plant and controller states together, control recomputed at every RK4 stage.
+
+    Returns the final augmented state ``(x, xc)``.  This is the benchmark workload's form; it
+    keeps no per-step log.
+    """
+    scenario.check(plant)
+    h = scenario.step
+    n_steps = int(round(scenario.duration / h))
+    j = np.arange(n_steps) * h
+    stage_t = np.empty(3 * n_steps + 1)
+    stage_t[0:3 * n_steps:3] = j
+    stage_t[1:3 * n_steps:3] = j + 0.5 * h
+    stage_t[2:3 * n_steps:3] = j + h
+    stage_t[-1] = n_steps * h
+    wtab = np.ascontiguousarray(table(scenario.disturbances, stage_t))
+    rtab = np.ascontiguousarray(table(scenario.references, stage_t, orders=3))
+    z = np.zeros(plant.n_states + len(law.states))
+    compiled = all(is_compiled(f) for f in (plant.rhs, plant.measure, law.init, law.output, law.deriv))
+    loop = loops.continuous_loop if compiled else loops.continuous_loop_py
+    loop(plant.rhs, plant.measure, law.init, law.output, law.deriv,
+         np.asarray(scenario.x0, dtype=np.float64), scenario.params, law.gain_vector,
+         len(law.states), len(law.diagnostics), wtab, rtab, n_steps, h, len(plant.measurements),
+         len(plant.inputs), law.needs_ydot, z)
+    return z
