@@ -1,0 +1,52 @@
+"""The ``smric`` group.  Commands are imported only when invoked, so ``smric --help`` is fast."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from typing import Any
+
+import click
+
+from smric_cli import __version__
+from smric_cli.errors import SmricError
+
+#: command name -> "module:attribute" of its click command.
+COMMANDS = {
+    "sim": "smric_cli.cli.sim:sim",
+    "report": "smric_cli.cli.report:report",
+    "check": "smric_cli.cli.check:check",
+    "plugins": "smric_cli.cli.plugins:plugins",
+    "bench": "smric_cli.cli.bench:bench",
+}
+
+
+class LazyGroup(click.Group):
+    """A group whose sub-commands are imported on first use; turns smric errors into one line."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        target = COMMANDS.get(name)
+        if target is None:
+            return None
+        module, attr = target.split(":")
+        return getattr(importlib.import_module(module), attr)  # type: ignore[no-any-return]
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except SmricError as exc:
+            click.echo(f"smric: error: {exc}", err=True)
+            sys.exit(exc.exit_code)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="smric")
+def cli() -> None:
+    """SMRIC: sliding mode control with a robust internal-loop compensator.
+
+    Simulate the paper's plants and controllers, report on run logs, and check the Lyapunov
+    conditions of Theorem 1.
+    """

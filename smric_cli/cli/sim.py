@@ -1,0 +1,106 @@
+"""``smric sim``: simulate a plant under one or several controllers, or a Monte Carlo batch."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import click
+
+from smric_cli.cli.options import config_options, gain_overrides, resolve_config
+from smric_cli.config import Run, build_run
+from smric_cli.errors import ConfigError, SimulationError
+from smric_cli.logs.parquet import write_run
+from smric_cli.sim.engine import simulate
+
+
+@click.command()
+@config_options
+@click.option("--plant", default=None, help="Plant name (see `smric plugins`).")
+@click.option("--controller", default=None, help="Controller name (default: the config's).")
+@click.option("--compare", default=None, metavar="A,B,...", help="Run several controllers on the same scenario.")
+@click.option("--duration", type=float, default=None, help="Simulated time [s].")
+@click.option("--period", type=float, default=None, help="Controller period [s].")
+@click.option("--substeps", type=int, default=None, help="RK4 plant steps per controller period.")
+@click.option("--monte-carlo", "mc_n", type=int, default=None, metavar="N",
+              help="Simulate N perturbed plants (batched) and log one row per plant.")
+@click.option("--uncertainty", type=float, default=None, help="Relative parameter uncertainty for Monte Carlo.")
+@click.option("--seed", type=int, default=None, help="Seed of the Monte Carlo perturbations.")
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Output folder (default: runs/<time>-<plant>).")
+@click.option("--report/--no-report", "make_report", default=True, help="Write a report next to the logs.")
+def sim(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], plant: str | None,
+        controller: str | None, compare: str | None, duration: float | None, period: float | None,
+        substeps: int | None, mc_n: int | None, uncertainty: float | None, seed: int | None,
+        out: Path | None, make_report: bool) -> None:
+    """Simulate; write one Parquet run log per controller and a report.
+
+    \b
+    Examples:
+      smric sim                                   # the paper's Fig. 1 scenario, ric-ismc
+      smric sim --compare ndobc,ndob-ismc,ismc,ric-ismc --out runs/fig1
+      smric sim --config example-ref8 --controller ndob-ismc
+      smric sim --controller ismc --gain beta1=5 --set sim.duration=10
+      smric sim --monte-carlo 1000 --uncertainty 0.3 --seed 1
+    """
+    cfg, origin = resolve_config(config, plant, sets)
+    cli_sets = [f"sim.duration={duration}" if duration is not None else "",
+                f"controller.period={period}" if period is not None else "",
+                f"sim.substeps={substeps}" if substeps is not None else ""]
+    from smric_cli.config import apply_overrides
+
+    cfg = apply_overrides(cfg, [s for s in cli_sets if s])
+    names = [c.strip() for c in compare.split(",") if c.strip()] if compare else \
+        [controller or cfg.get("controller", {}).get("name", "")]
+    if compare and controller:
+        raise ConfigError("give either --controller or --compare, not both", "--compare")
+    runs = [build_run(gain_overrides(cfg, n, gains) if gains else cfg, origin, n) for n in names]
+    out = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{runs[0].plant.name}"
+    mc = dict(cfg.get("monte_carlo", {}))
+    if mc_n is not None:
+        mc["n"] = mc_n
+    if uncertainty is not None:
+        mc["uncertainty"] = uncertainty
+    if seed is not None:
+        mc["seed"] = seed
+    logs = [_single(run, out) for run in runs]
+    if int(mc.get("n", 0)) > 0:
+        for run in runs:
+            _monte_carlo(run, mc, out)
+    if make_report:
+        from smric_cli.reports.document import write_reports
+
+        for path in write_reports([str(p) for p in logs], out / "report"):
+            click.echo(f"report: {path}")
+
+
+def _single(run: Run, out: Path) -> Path:
+    resp = simulate(run.plant, run.law, run.scenario)
+    path = write_run(resp, out / f"{run.law.name}.parquet", run.config, run.report)
+    click.echo(f"log: {path}  ({len(resp.t)} ticks, {run.law.name} on {run.plant.name})")
+    if not resp.completed:
+        raise SimulationError(f"{run.law.name}: {resp.message}; log written to {path}", float(resp.t[-1]), str(path))
+    return path
+
+
+def _monte_carlo(run: Run, mc: dict[str, Any], out: Path) -> Path:
+    from smric_cli.logs.parquet import versions, write_table
+    from smric_cli.sim.batch import perturb, simulate_batch
+
+    n = int(mc["n"])
+    unc = float(mc.get("uncertainty", 0.3))
+    if not 0 <= unc < 1:
+        raise ConfigError(f"must be in [0, 1), got {unc}", "monte_carlo.uncertainty")
+    params = perturb(run.plant, n, unc, int(mc.get("seed", 0)), names=mc.get("params"))
+    onset = run.report.get("onset", 0.0)
+    with click.progressbar(length=n, label=f"Monte Carlo {run.law.name}", file=click.get_text_stream("stderr")) as bar:
+        result = simulate_batch(run.plant, run.law, run.scenario, params, onset=onset,
+                                residual_from=run.report.get("residual_from", 8.0), progress=bar.update)
+    meta = {"format": 1, "kind": "monte-carlo", "plant": {"name": run.plant.name, "outputs": list(run.plant.outputs)},
+            "controller": {"name": run.law.name, "gains": run.law.gains},
+            "monte_carlo": {"n": n, "uncertainty": unc, "seed": int(mc.get("seed", 0))},
+            "config": run.config, "versions": versions()}
+    path = write_table(result.to_table(), meta, out / f"{run.law.name}-mc.parquet")
+    click.echo(f"monte carlo: {path}  ({n} plants, ±{unc:.0%})")
+    return path
