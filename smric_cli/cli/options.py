@@ -6,15 +6,17 @@ from typing import Any, Callable
 
 import click
 
-from smric_cli.config import apply_overrides, load_config
+from smric_cli.config import apply_overrides, load_config, load_plant, shipped_configs
+from smric_cli.errors import ConfigError
 
 F = Callable[..., Any]
 
 
 def config_options(fn: F) -> F:
     """``--config``, ``--set`` and ``--gain``: where a run's settings come from."""
-    fn = click.option("--gain", "gains", multiple=True, metavar="NAME=VALUE",
-                      help="Override a gain of the selected controller(s); repeatable.")(fn)
+    fn = click.option("--gain", "gains", multiple=True, metavar="[CONTROLLER:]NAME=VALUE",
+                      help="Override a gain of the selected controller(s) that have it, or of the "
+                           "named one; repeatable.")(fn)
     fn = click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
                       help="Override any config key (dotted path, TOML value), e.g. sim.duration=5.")(fn)
     fn = click.option("--config", "config", metavar="NAME|PATH", default=None,
@@ -24,12 +26,37 @@ def config_options(fn: F) -> F:
 
 def resolve_config(config: str | None, plant: str | None, sets: tuple[str, ...]) -> tuple[dict[str, Any], str]:
     """Load ``config`` (or the plant's shipped config) and apply ``--set`` overrides."""
-    cfg, origin = load_config(config or plant or "example")
+    if config is None and plant is not None and plant not in shipped_configs():
+        load_plant(plant)  # an unknown plant is reported as such, not as a missing config
+        cfg, origin = {"plant": {"name": plant}}, f"--plant {plant}"
+    else:
+        cfg, origin = load_config(config or plant or "example")
     if plant:
         cfg.setdefault("plant", {})["name"] = plant
     return apply_overrides(cfg, list(sets)), origin
 
 
-def gain_overrides(cfg: dict[str, Any], controller: str, gains: tuple[str, ...]) -> dict[str, Any]:
-    """Apply ``--gain NAME=VALUE`` to ``controllers.<controller>.gains``."""
-    return apply_overrides(cfg, [f"controllers.{controller}.gains.{g}" for g in gains], where="--gain")
+def gain_overrides(cfg: dict[str, Any], selected: list[str], gains: tuple[str, ...]) -> dict[str, Any]:
+    """Apply ``--gain [CONTROLLER:]NAME=VALUE`` to ``controllers.<controller>.gains``.
+
+    Without a prefix the gain goes to every selected controller that has a gain of that name
+    (so ``--compare ismc,ndobc --gain c1=3`` changes ismc only); a name no selected controller
+    knows is an error.
+    """
+    from smric_cli.config import load_controller
+
+    known = {name: load_controller(name).gains for name in selected}
+    assignments = []
+    for item in gains:
+        target, sep, rest = item.partition(":")
+        names = [target] if sep else selected
+        body = rest if sep else item
+        if sep and target not in known:
+            raise ConfigError(f"{target!r} is not a selected controller ({', '.join(selected)})", f"--gain {item}")
+        key = body.partition("=")[0].strip()
+        hits = [n for n in names if key in known[n]]
+        if not hits:
+            raise ConfigError(f"unknown gain {key!r}; gains: " +
+                              "; ".join(f"{n}: {', '.join(known[n])}" for n in names), f"--gain {item}")
+        assignments += [f"controllers.{n}.gains.{body}" for n in hits]
+    return apply_overrides(cfg, assignments, where="--gain")

@@ -55,7 +55,8 @@ def sim(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], plant
         [controller or cfg.get("controller", {}).get("name", "")]
     if compare and controller:
         raise ConfigError("give either --controller or --compare, not both", "--compare")
-    runs = [build_run(gain_overrides(cfg, n, gains) if gains else cfg, origin, n) for n in names]
+    cfg = gain_overrides(cfg, names, gains) if gains else cfg
+    runs = [build_run(cfg, origin, n) for n in names]
     out = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{runs[0].plant.name}"
     mc = dict(cfg.get("monte_carlo", {}))
     if mc_n is not None:

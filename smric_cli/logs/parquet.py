@@ -77,7 +77,20 @@ def response_table(resp: Any) -> pa.Table:
     if not resp.completed and n:
         fault[-1] |= FAULTS["non_finite"]
     cols["fault"] = fault
-    return pa.table({k: pa.array(np.ascontiguousarray(v)) for k, v in cols.items()})
+    return pa.table({k: _column(v) for k, v in cols.items()})
+
+
+_ARROW_TYPES = {np.dtype(np.float64): pa.float64(), np.dtype(np.int64): pa.int64(), np.dtype(np.int32): pa.int32()}
+
+
+def _column(values: np.ndarray) -> pa.Array:
+    """Zero-copy Arrow column from a numpy array.
+
+    ``pa.array(ndarray)`` imports pandas (0.3 s) to check for pandas input; building from the
+    buffer does not, which keeps a whole ``smric sim`` under its 2 s budget.
+    """
+    arr = np.ascontiguousarray(values)
+    return pa.Array.from_buffers(_ARROW_TYPES[arr.dtype], len(arr), [None, pa.py_buffer(arr)])
 
 
 def run_metadata(resp: Any, config: dict[str, Any], report: dict[str, Any]) -> dict[str, Any]:

@@ -1,0 +1,134 @@
+"""``smric sim`` and ``smric plugins`` through click's CliRunner, good and bad input."""
+
+from __future__ import annotations
+
+import re
+import sys
+import textwrap
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+from click.testing import CliRunner
+
+from smric_cli.cli.main import cli
+from smric_cli.logs.parquet import read_run
+
+
+def run(*args: str) -> tuple[int, str]:
+    res = CliRunner().invoke(cli, list(args))
+    return res.exit_code, res.output
+
+
+def test_sim_writes_a_readable_log(tmp_path: Path) -> None:
+    code, out = run("sim", "--duration", "2", "--out", str(tmp_path), "--no-report")
+    assert code == 0, out
+    table, meta = read_run(tmp_path / "ric-ismc.parquet")
+    assert table.num_rows == 2001 and meta["controller"]["name"] == "ric-ismc"
+    assert meta["config"]["sim"]["duration"] == 2.0 and meta["versions"]["smric"]
+    for col in ("t", "tick", "lateness", "compute_time", "ref_y1", "y_y1", "x_x3", "u_cmd_u1", "u_u1",
+                "w_w1", "sigma1", "dhat1", "V", "fault"):
+        assert col in table.column_names
+    import pandas as pd
+    import polars as pl
+    assert pl.read_parquet(tmp_path / "ric-ismc.parquet").height == 2001
+    assert len(pd.read_parquet(tmp_path / "ric-ismc.parquet")) == 2001
+
+
+def test_compare_and_overrides(tmp_path: Path) -> None:
+    code, out = run("sim", "--compare", "ismc,ndobc", "--duration", "1", "--gain", "c1=3",
+                    "--set", "controller.period=0.002", "--out", str(tmp_path), "--no-report")
+    assert code == 0, out
+    _, meta = read_run(tmp_path / "ismc.parquet")
+    assert meta["controller"]["gains"]["c1"] == 3.0 and meta["controller"]["period"] == 0.002
+    assert pq.read_metadata(tmp_path / "ndobc.parquet").num_rows == 501
+
+
+def test_plugins_lists_builtins() -> None:
+    code, out = run("plugins")
+    assert code == 0
+    for name in ("example", "ndobc", "ndob-ismc", "ismc", "ric-ismc", "transports:"):
+        assert name in out
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (("sim", "--plant", "nope"), "unknown plant 'nope'"),
+    (("sim", "--controller", "pid"), "unknown controller 'pid'"),
+    (("sim", "--gain", "c9=1"), "unknown gain 'c9'"),
+    (("sim", "--gain", "pid:c1=1"), "not a selected controller"),
+    (("sim", "--gain", "c1=-1"), "must be >= 0"),
+    (("sim", "--gain", "c1=nan"), "must be finite"),
+    (("sim", "--period", "0"), "controller.period: must be > 0"),
+    (("sim", "--set", "sim.substeps=0"), "sim.substeps: must be > 0"),
+    (("sim", "--set", "sim.warp=1"), "unknown key(s) warp"),
+    (("sim", "--set", "reference.y3=1"), "unknown channel(s) y3"),
+    (("sim", "--config", "no-such-config"), "no shipped config of that name"),
+    (("sim", "--controller", "ismc", "--compare", "ndobc"), "not both"),
+])
+def test_bad_input_is_one_line(args: tuple[str, ...], fragment: str, tmp_path: Path) -> None:
+    code, out = run(*args, "--out", str(tmp_path), "--no-report")
+    assert code == 2, out
+    assert fragment in out and "Traceback" not in out
+    assert len(out.strip().splitlines()) == 1, out
+
+
+def test_malformed_and_incomplete_toml(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[plant\nname = 'example'\n")
+    code, out = run("sim", "--config", str(bad), "--no-report")
+    assert code == 2 and "malformed TOML" in out and str(bad) in out
+    incomplete = tmp_path / "inc.toml"
+    incomplete.write_text("[controller]\nname = 'ismc'\n")
+    code, out = run("sim", "--config", str(incomplete), "--no-report")
+    assert code == 2 and "missing plant.name" in out
+
+
+def test_blow_up_keeps_the_log(tmp_path: Path) -> None:
+    code, out = run("sim", "--controller", "ismc", "--set", "plant.params={b1 = 0.0, b2 = 0.0}",
+                    "--set", "disturbance.w2=3.0", "--duration", "3", "--out", str(tmp_path), "--no-report")
+    assert code == 2 and "non-finite" in out and "Traceback" not in out
+    table, meta = read_run(tmp_path / "ismc.parquet")
+    assert 500 < table.num_rows < 1000 and meta["completed"] is False
+    assert table.column("fault").to_pylist()[-1] & 1
+
+
+PLUGIN = '''
+"""A third-party controller in plain Python (no numba): the slow path."""
+from smric_cli.controllers.base import ControllerSpec, ControlLaw
+
+def init(m, ref, g, xc):
+    pass
+
+def output(t, m, ref, xc, g, u, diag):
+    # a PD law on the example's outputs; good enough to keep it finite for a second
+    u[0] = -g[0] * (m[0] - ref[0]) - g[1] * m[4]
+    u[1] = -g[0] * (m[1] - ref[1]) - g[1] * m[5]
+    diag[0] = u[0]
+
+def deriv(t, m, ref, xc, g, dxc):
+    pass
+
+def build(gains, options):
+    return ControlLaw(name="plain-pd", gains=dict(gains), states=(), diagnostics=("dhat1",),
+                      init=init, output=output, deriv=deriv)
+
+SPEC = ControllerSpec(name="plain-pd", description="third-party PD", plants=("example",),
+                      gains={"kp": 1.0, "kd": 1.0}, build_law=build)
+'''
+
+
+def test_entry_point_plugin_runs_on_the_python_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "plainpd.py").write_text(textwrap.dedent(PLUGIN))
+    dist = tmp_path / "plainpd-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: plainpd\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text("[smric.controllers]\nplain-pd = plainpd:SPEC\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    code, out = run("plugins")
+    assert re.search(r"plain-pd\s+plugin plainpd \(plainpd:SPEC\)", out), out
+    code, out = run("sim", "--controller", "plain-pd", "--duration", "0.2", "--out", str(tmp_path / "o"),
+                    "--no-report")
+    assert code == 0, out
+    _, meta = read_run(tmp_path / "o" / "plain-pd.parquet")
+    assert meta["sim"]["compiled"] is False
+    sys.modules.pop("plainpd", None)

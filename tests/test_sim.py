@@ -1,0 +1,79 @@
+"""The simulation engine: determinism, ZOH against continuous control, slow path, blow-ups."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from plants.example import PLANT
+from smric_cli.config import build_run, load_config
+from smric_cli.controllers.example import ISMC, RIC_ISMC
+from smric_cli.signals import Constant, paper_w1, paper_w2
+from smric_cli.sim.engine import Scenario, simulate, simulate_continuous
+
+
+def _scenario(duration: float = 20.0, period: float = 1e-3, substeps: int = 10) -> Scenario:
+    return Scenario(duration, period, substeps, [paper_w1(), paper_w2()], [Constant(0.0), Constant(0.0)],
+                    np.zeros(4), PLANT.param_vector())
+
+
+def test_runs_are_deterministic() -> None:
+    a = simulate(PLANT, RIC_ISMC.build(), _scenario(5.0))
+    b = simulate(PLANT, RIC_ISMC.build(), _scenario(5.0))
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.u, b.u)
+
+
+def test_reference_workload_bit_for_bit() -> None:
+    """shared/bench/README.md: the C reference's RK4 final state, reproduced exactly."""
+    law = ISMC.build({"c1": 4, "c2": 4, "c3": 4, "c4": 4}, {"surface": "nominal"})
+    sc = dataclasses.replace(_scenario(), period=0.0, x0=np.array([0.5, -0.5, 0.0, 0.0]), step=1e-4)
+    z = simulate_continuous(PLANT, law, sc)
+    ref = [0.28573681433546433, -1.0317363355662474, -1.2130987806917157, 2.05925917147158,
+           5.578698866249824, -12.791270997378488]
+    np.testing.assert_allclose(z, ref, rtol=0, atol=1e-12)
+
+
+def test_zoh_converges_to_continuous_control_as_period_shrinks() -> None:
+    """A smooth law (boundary layer) sampled ever faster approaches the continuous loop."""
+    law = RIC_ISMC.build(options={"switching": "tanh", "phi": 0.1})
+    x0 = np.array([0.3, -0.2, 0.0, 0.0])
+    cont = simulate_continuous(PLANT, law, dataclasses.replace(_scenario(2.0), period=0.0, x0=x0, step=1e-4))
+    errs = []
+    for period in (4e-3, 2e-3, 1e-3):
+        r = simulate(PLANT, law, dataclasses.replace(_scenario(2.0, period, int(round(period / 1e-4))), x0=x0))
+        errs.append(np.max(np.abs(r.x[-1] - cont[:4])))
+    assert errs[0] > errs[1] > errs[2]
+    assert errs[2] < 2e-2
+
+
+def test_python_slow_path_matches_compiled_kernels() -> None:
+    plant = dataclasses.replace(PLANT, rhs=PLANT.rhs.py_func, measure=PLANT.measure.py_func)
+    law = RIC_ISMC.build()
+    slow_law = dataclasses.replace(law, init=law.init.py_func, output=law.output.py_func, deriv=law.deriv.py_func)
+    fast = simulate(PLANT, law, _scenario(0.05))
+    slow = simulate(plant, slow_law, _scenario(0.05))
+    assert fast.compiled and not slow.compiled
+    np.testing.assert_allclose(slow.x, fast.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(slow.diag, fast.diag, rtol=0, atol=1e-12)
+
+
+def test_blow_up_stops_cleanly_and_keeps_rows() -> None:
+    # No control authority and w2 = 3: x2' = x2^2 + 3 escapes in finite time (t ~ pi/(2 sqrt 3)).
+    cfg, origin = load_config("example")
+    cfg["plant"]["params"] = {"b1": 0.0, "b2": 0.0}
+    cfg["disturbance"] = {"w1": 0.0, "w2": 3.0}
+    cfg["sim"]["duration"] = 3.0
+    run = build_run(cfg, origin, "ismc")
+    resp = simulate(run.plant, run.law, run.scenario)
+    assert not resp.completed and "non-finite" in resp.message
+    assert 0.5 < resp.t[-1] < 1.0
+    assert np.all(np.isfinite(resp.x[:-1]))
+
+
+def test_config_period_must_be_positive() -> None:
+    cfg, origin = load_config("example")
+    cfg["controller"]["period"] = 0.0
+    with pytest.raises(ValueError, match="controller.period"):
+        build_run(cfg, origin)
