@@ -9,9 +9,7 @@ from typing import Any
 
 import click
 
-from smric_cli.reports import label_runs, load_run
-from smric_cli.reports.document import text_table, write_reports
-from smric_cli.reports.metrics import run_metrics
+from smric_cli.reports.document import build_report, text_table
 
 
 def _json_safe(v: Any) -> Any:
@@ -43,24 +41,18 @@ def report(runs: tuple[Path, ...], out_dir: Path | None, as_json: bool, fmt: str
     """Report on one or more Parquet run logs: metrics table, PNG plots, HTML/Markdown.
 
     Several RUNS are compared side by side, one column (and one plot line) per run.
+    Metric definitions: see the smric_cli.reports.metrics module docstring.
     """
-    loaded = [load_run(p) for p in runs]  # raises LogFileError naming the bad file
-    label_runs(loaded)
-    metrics = [run_metrics(r.table, r.meta, onset=onset, residual_from=residual_from) for r in loaded]
-    out_dir = out_dir if out_dir is not None else loaded[0].path.parent / "report"
-    images: list[Path] = []
-    if not no_plots:
-        from smric_cli.reports.plots import plot_runs  # matplotlib only when plotting
-
-        images = plot_runs(loaded, out_dir)
-    docs = write_reports(loaded, metrics, images, out_dir, ("html", "md") if fmt == "both" else (fmt,))
+    # RUNS are not click.Path(exists=True): a bad file must be a LogFileError (one line, exit 2).
+    rep = build_report(runs, out_dir, formats=("html", "md") if fmt == "both" else (fmt,),
+                       plots=not no_plots, onset=onset, residual_from=residual_from)
     if as_json:
         payload = {"runs": [{"path": str(r.path), "label": r.label, "metrics": m}
-                            for r, m in zip(loaded, metrics)],
-                   "written": [str(p) for p in images + docs]}
+                            for r, m in zip(rep.runs, rep.metrics)],
+                   "written": [str(p) for p in rep.written]}
         click.echo(json.dumps(_json_safe(payload), indent=2))
         return
-    click.echo(text_table([r.label for r in loaded], metrics))
+    click.echo(text_table([r.label for r in rep.runs], rep.metrics))
     click.echo("")
-    for p in images + docs:
+    for p in rep.written:
         click.echo(f"wrote {p}")
