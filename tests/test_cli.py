@@ -132,3 +132,20 @@ def test_entry_point_plugin_runs_on_the_python_path(tmp_path: Path, monkeypatch:
     _, meta = read_run(tmp_path / "o" / "plain-pd.parquet")
     assert meta["sim"]["compiled"] is False
     sys.modules.pop("plainpd", None)
+
+
+def test_monte_carlo_writes_one_row_per_plant(tmp_path: Path) -> None:
+    code, out = run("sim", "--controller", "ric-ismc", "--monte-carlo", "16", "--uncertainty", "0.3",
+                    "--seed", "3", "--duration", "1", "--out", str(tmp_path), "--no-report")
+    assert code == 0, out
+    assert "16 of 16 plants stayed finite" in out and "y1 IAE" in out
+    table = pq.read_table(tmp_path / "ric-ismc-mc.parquet")
+    assert table.num_rows == 16
+    a1 = table.column("a1").to_numpy()
+    assert ((a1 >= 0.7) & (a1 <= 1.3)).all() and a1.std() > 0
+    code, again = run("sim", "--controller", "ric-ismc", "--monte-carlo", "16", "--seed", "3", "--duration", "1",
+                      "--out", str(tmp_path / "b"), "--no-report")
+    assert pq.read_table(tmp_path / "b" / "ric-ismc-mc.parquet").column("iae_y1").equals(table.column("iae_y1"))
+    code, out = run("sim", "--monte-carlo", "4", "--uncertainty", "1.5", "--duration", "0.1",
+                    "--out", str(tmp_path / "c"), "--no-report")
+    assert code == 2 and "monte_carlo.uncertainty" in out

@@ -104,4 +104,19 @@ def _monte_carlo(run: Run, mc: dict[str, Any], out: Path) -> Path:
             "config": run.config, "versions": versions()}
     path = write_table(result.to_table(), meta, out / f"{run.law.name}-mc.parquet")
     click.echo(f"monte carlo: {path}  ({n} plants, ±{unc:.0%})")
+    _mc_summary(result.to_table(), run)
     return path
+
+
+def _mc_summary(table: Any, run: Run) -> None:
+    """Spread of the per-plant metrics: what a robustness study looks at first."""
+    import numpy as np
+
+    finite = np.asarray(table.column("finite").to_numpy(zero_copy_only=False), dtype=bool)
+    click.echo(f"  {finite.sum()} of {len(finite)} plants stayed finite")
+    for out in run.plant.outputs:
+        for key, label in ((f"iae_{out}", "IAE"), (f"eres_{out}", "residual max|e|")):
+            v = table.column(key).to_numpy()[finite]
+            if v.size:
+                p50, p95 = np.percentile(v, [50, 95])
+                click.echo(f"  {out} {label:<16} median {p50:.4g}  p95 {p95:.4g}  max {v.max():.4g}")
