@@ -1,0 +1,1 @@
+"""Benchmarks of smric's simulation against the C reference workload (``smric bench``)."""

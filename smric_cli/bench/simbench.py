@@ -1,0 +1,275 @@
+"""``smric bench sim``: smric's simulation speed, as a ratio to compiled C measured in the same run.
+
+Figures (see ``shared/bench/README.md`` for the workload):
+
+* ``ours``: the reference workload (example plant, ``ismc`` with the nominal surface, c1..c4 = 4,
+  beta = 2, paper disturbances, RK4 dt 1e-4, control recomputed at every stage) through
+  :func:`~smric_cli.sim.engine.simulate_continuous`.  A warm-up call comes first, so numba's
+  compile (or cache load) is excluded; the loop is timed on prebuilt tables (median of repeats)
+  and the disturbance/reference table building is reported separately.
+* ``c``: ``reference_loop rk4`` built once with ``gcc -O2`` into a cache keyed by its source hash.
+* ``batch``: :func:`~smric_cli.sim.batch.simulate_batch` on plants perturbed by +-30 %, sampled
+  ``ismc``-nominal controller at 1e-4 s, one RK4 substep; plant-steps per second and per core.
+* ``whole_sim``: ``smric sim --plant example --controller ric-ismc`` as a subprocess, process start
+  to log written (second of two runs, so the first fills numba's cache).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+import numpy as np
+
+#: Final state of the reference workload after 20 s (RK4), from ``shared/bench/README.md``.
+REFERENCE_FINAL_RK4 = (0.28573681433546433, -1.0317363355662474, -1.2130987806917157, 2.05925917147158,
+                       5.578698866249824, -12.791270997378488)
+REFERENCE_NAME = Path("shared") / "bench" / "reference_loop.c"
+DT = 1e-4
+N_STEPS = 200_000
+
+
+def workload(n_steps: int = N_STEPS, dt: float = DT) -> tuple[Any, Any, Any]:
+    """Plant, law and continuous scenario of the reference workload."""
+    from plants.example import PLANT
+    from smric_cli.controllers.example import ISMC
+    from smric_cli.signals import Constant, paper_w1, paper_w2
+    from smric_cli.sim.engine import Scenario
+
+    law = ISMC.build({"c1": 4, "c2": 4, "c3": 4, "c4": 4, "beta1": 2, "beta2": 2}, {"surface": "nominal"})
+    scenario = Scenario(n_steps * dt, 0.0, 1, [paper_w1(), paper_w2()], [Constant(0.0), Constant(0.0)],
+                        np.array([0.5, -0.5, 0.0, 0.0]), PLANT.param_vector(), step=dt)
+    return PLANT, law, scenario
+
+
+def find_reference(starts: Iterable[Path] | None = None) -> Path | None:
+    """``shared/bench/reference_loop.c`` in the nearest ancestor of the cwd or of this package."""
+    if starts is None:
+        starts = (Path.cwd(), Path(__file__).resolve().parent)
+    for start in starts:
+        for d in (start, *start.parents):
+            candidate = d / REFERENCE_NAME
+            if candidate.is_file():
+                return candidate
+    return None
+
+
+def cache_dir() -> Path:
+    """Where built references live (``$XDG_CACHE_HOME/smric/bench``, default ``~/.cache``)."""
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "smric" / "bench"
+
+
+def build_reference(source: Path, cache: Path | None = None) -> Path | None:
+    """Compile ``source`` with ``gcc -O2`` once per source hash; ``None`` without a C compiler.
+
+    Raises
+    ------
+    subprocess.CalledProcessError
+        When the compiler fails.
+    """
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        return None
+    digest = hashlib.sha256(source.read_bytes()).hexdigest()[:16]
+    out_dir = (cache or cache_dir()) / digest
+    exe = out_dir / "reference_loop"
+    if not exe.exists():
+        out_dir.mkdir(parents=True, exist_ok=True)
+        tmp = out_dir / f"reference_loop.{os.getpid()}.tmp"  # atomic: concurrent runs never see half a file
+        subprocess.run([cc, "-O2", "-o", str(tmp), str(source), "-lm"], check=True, capture_output=True)
+        os.replace(tmp, exe)
+    return exe
+
+
+def run_reference(exe: Path, mode: str = "rk4", n_steps: int = N_STEPS, dt: float = DT,
+                  repeats: int = 10) -> dict[str, Any]:
+    """Run the C reference and parse its JSON line."""
+    out = subprocess.run([str(exe), mode, str(n_steps), repr(dt), str(repeats)], check=True,
+                         capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])  # type: ignore[no-any-return]
+
+
+def _tables(scenario: Any) -> tuple[np.ndarray, np.ndarray, int]:
+    """The stage tables exactly as ``simulate_continuous`` builds them."""
+    from smric_cli.signals import table
+
+    h = scenario.step
+    n_steps = int(round(scenario.duration / h))
+    j = np.arange(n_steps) * h
+    stage_t = np.empty(3 * n_steps + 1)
+    stage_t[0:3 * n_steps:3] = j
+    stage_t[1:3 * n_steps:3] = j + 0.5 * h
+    stage_t[2:3 * n_steps:3] = j + h
+    stage_t[-1] = n_steps * h
+    wtab = np.ascontiguousarray(table(scenario.disturbances, stage_t))
+    rtab = np.ascontiguousarray(table(scenario.references, stage_t, orders=3))
+    return wtab, rtab, n_steps
+
+
+def _median_time(fn: Callable[[], Any], repeats: int) -> float:
+    times = []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def time_ours(n_steps: int = N_STEPS, dt: float = DT, repeats: int = 5) -> dict[str, Any]:
+    """Time the reference workload through smric (loop only, tables and end to end separately)."""
+    from plants.kernels import is_compiled
+    from smric_cli.sim import loops
+    from smric_cli.sim.engine import simulate_continuous
+
+    plant, law, scenario = workload(n_steps, dt)
+    final = simulate_continuous(plant, law, scenario)  # warm-up: compile or load numba's cache
+    kernels = (plant.rhs, plant.measure, law.init, law.output, law.deriv)
+    loop = loops.continuous_loop if all(is_compiled(f) for f in kernels) else loops.continuous_loop_py
+    wtab, rtab, n = _tables(scenario)
+    z = np.zeros(plant.n_states + len(law.states))
+    x0 = np.asarray(scenario.x0, dtype=np.float64)
+    g = law.gain_vector
+
+    def run_loop() -> None:
+        loop(*kernels, x0, scenario.params, g, len(law.states), len(law.diagnostics), wtab, rtab, n,
+             scenario.step, len(plant.measurements), len(plant.inputs), law.needs_ydot, z)
+
+    loop_s = _median_time(run_loop, repeats)
+    tables_s = _median_time(lambda: _tables(scenario), repeats)
+    total_s = _median_time(lambda: simulate_continuous(plant, law, scenario), repeats)
+    return {"method": "rk4", "n_steps": n, "dt": dt, "repeats": repeats, "loop_s": loop_s,
+            "per_step_us": loop_s / n * 1e6, "tables_s": tables_s,
+            "per_step_us_end_to_end": total_s / n * 1e6, "final": [float(v) for v in final],
+            "final_loop": [float(v) for v in z]}
+
+
+def time_batch(n_plants: int = 10_000, duration: float = 20.0, uncertainty: float = 0.3, seed: int = 0,
+               threads: int | None = None, method: str = "auto") -> dict[str, Any]:
+    """Monte Carlo batch throughput (warm-up on a tiny batch first, so compile time is excluded)."""
+    import numba
+
+    from plants.example import PLANT
+    from smric_cli.controllers.example import ISMC
+    from smric_cli.signals import Constant, paper_w1, paper_w2
+    from smric_cli.sim.batch import perturb, simulate_batch
+    from smric_cli.sim.engine import Scenario
+
+    law = ISMC.build({"c1": 4, "c2": 4, "c3": 4, "c4": 4, "beta1": 2, "beta2": 2}, {"surface": "nominal"})
+    scenario = Scenario(duration, DT, 1, [paper_w1(), paper_w2()], [Constant(0.0), Constant(0.0)],
+                        np.array([0.5, -0.5, 0.0, 0.0]), PLANT.param_vector())
+    params = perturb(PLANT, n_plants, uncertainty, seed)
+    before = numba.get_num_threads()
+    try:
+        if threads is not None:
+            numba.set_num_threads(threads)
+        warm = Scenario(10 * DT, DT, 1, scenario.disturbances, scenario.references, scenario.x0,
+                        scenario.params)
+        simulate_batch(PLANT, law, warm, params[:2], onset=4.0, method=method)
+        t0 = time.perf_counter()
+        res = simulate_batch(PLANT, law, scenario, params, onset=4.0, method=method)
+        elapsed = time.perf_counter() - t0
+        used = numba.get_num_threads()
+    finally:
+        numba.set_num_threads(before)
+    steps = n_plants * (res.n_rows - 1)
+    t1 = time.perf_counter()
+    res.to_table()
+    return {"n_plants": n_plants, "duration": duration, "uncertainty": uncertainty, "threads": used,
+            "method": res.method, "elapsed_s": elapsed, "plant_steps_per_s": steps / elapsed,
+            "plant_steps_per_s_per_core": steps / elapsed / used, "table_s": time.perf_counter() - t1,
+            "finite_fraction": float(np.mean(res.finite))}
+
+
+def time_whole_sim() -> dict[str, Any]:
+    """``smric sim`` start to log written (second of two subprocess runs), or why it was skipped."""
+    import importlib.util
+
+    if importlib.util.find_spec("smric_cli.cli.sim") is None:
+        return {"skipped": "smric sim is not available yet"}
+    exe = shutil.which("smric")
+    cmd = [exe] if exe else [sys.executable, "-m", "smric_cli.cli.main"]
+    times = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(2):
+            out = Path(tmp) / f"run{i}"
+            t0 = time.perf_counter()
+            proc = subprocess.run([*cmd, "sim", "--plant", "example", "--controller", "ric-ismc", "--out",
+                                   str(out)], capture_output=True, text=True)
+            times.append(time.perf_counter() - t0)
+            if proc.returncode != 0:
+                return {"skipped": f"smric sim failed ({proc.returncode}): {proc.stderr.strip()[-300:]}"}
+    return {"seconds": times[1], "first_seconds": times[0]}
+
+
+def run(n_steps: int = N_STEPS, repeats: int = 5, reference: Path | None = None, batch: int = 10_000,
+        batch_duration: float = 20.0, single_thread: bool = True, whole_sim: bool = True,
+        echo: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """All figures of ``smric bench sim`` as a dict (``echo`` gets progress notes)."""
+    import numba
+
+    say = echo or (lambda _msg: None)
+    result: dict[str, Any] = {"threads": numba.get_num_threads()}
+    say("timing the reference workload through smric ...")
+    result["ours"] = ours = time_ours(n_steps, DT, repeats)
+    src = reference if reference is not None else find_reference()
+    if src is None:
+        result["c"] = {"skipped": "shared/bench/reference_loop.c not found (use --reference)"}
+    else:
+        exe = build_reference(Path(src))
+        if exe is None:
+            result["c"] = {"skipped": "no C compiler"}
+        else:
+            say(f"running {exe} rk4 ...")
+            result["c"] = c = run_reference(exe, "rk4", n_steps, DT)
+            result["ratio_to_c"] = ours["per_step_us"] / c["per_step_us"]
+            result["max_diff_vs_c"] = float(np.max(np.abs(np.array(ours["final"]) - np.array(c["final"]))))
+    if n_steps == N_STEPS:
+        result["max_diff_vs_readme"] = float(np.max(np.abs(np.array(ours["final"]) - REFERENCE_FINAL_RK4)))
+    if batch > 0:
+        say(f"Monte Carlo batch of {batch} plants over {batch_duration} s ...")
+        result["batch"] = time_batch(batch, batch_duration)
+        if single_thread and result["threads"] > 1:
+            say("... and with 1 thread")
+            result["batch_1_thread"] = time_batch(batch, batch_duration, threads=1)
+    if whole_sim:
+        say("timing smric sim (two runs) ...")
+        result["whole_sim"] = time_whole_sim()
+    return result
+
+
+def format_lines(r: dict[str, Any]) -> list[str]:
+    """The human-readable summary, one figure per line."""
+    ours = r["ours"]
+    lines = [f"ours  RK4: {ours['per_step_us']:.4g} us/step (loop, median of {ours['repeats']}; "
+             f"tables {ours['tables_s'] * 1e3:.3g} ms extra, end to end {ours['per_step_us_end_to_end']:.4g} us/step)"]
+    c = r.get("c", {})
+    if "skipped" in c:
+        lines.append(f"C     RK4: skipped ({c['skipped']})")
+    else:
+        lines.append(f"C     RK4: {c['per_step_us']:.4g} us/step (gcc -O2, median of {c['repeats']})")
+        lines.append(f"ratio to C: {r['ratio_to_c']:.3g}x")
+        lines.append(f"final state vs C: max |diff| = {r['max_diff_vs_c']:.3g} "
+                     f"({'OK' if r['max_diff_vs_c'] <= 1e-6 else 'MISMATCH'}, tolerance 1e-6)")
+    if "max_diff_vs_readme" in r:
+        lines.append(f"final state vs README: max |diff| = {r['max_diff_vs_readme']:.3g}")
+    for key in ("batch", "batch_1_thread"):
+        if key in r:
+            b = r[key]
+            lines.append(f"batch ({b['n_plants']} plants, {b['duration']:g} s, {b['threads']} thread(s), "
+                         f"{b['method']}): {b['plant_steps_per_s'] / 1e6:.3g} M plant-steps/s, "
+                         f"{b['plant_steps_per_s_per_core'] / 1e6:.3g} M/s per core")
+    w = r.get("whole_sim")
+    if w is not None:
+        lines.append(f"whole smric sim: skipped ({w['skipped']})" if "skipped" in w
+                     else f"whole smric sim: {w['seconds']:.3g} s (first run {w['first_seconds']:.3g} s)")
+    return lines

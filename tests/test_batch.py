@@ -1,0 +1,144 @@
+"""simulate_batch: equivalence to simulate, determinism, SoA == generic == Python, perturb."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from plants.example import PLANT
+from plants.kernels import is_compiled
+from smric_cli.controllers.example import ISMC, RIC_ISMC
+from smric_cli.signals import Constant, Sine, paper_w1, paper_w2
+from smric_cli.sim.batch import perturb, simulate_batch
+from smric_cli.sim.engine import Scenario, simulate
+
+ISMC_NOMINAL = ISMC.build({"c1": 4, "c2": 4, "c3": 4, "c4": 4}, {"surface": "nominal"})
+RIC_MEASURED = RIC_ISMC.build({}, {"switching": "sat", "phi": 0.05})
+
+
+def scenario(duration: float = 1.0, period: float = 1e-3, substeps: int = 2) -> Scenario:
+    # disturbances start at t = 4 in the paper; shift the onset so a short run sees them
+    return Scenario(duration, period, substeps, [paper_w1(), paper_w2()],
+                    [Sine(0.2, 2.0), Constant(0.1)], np.array([0.5, -0.5, 0.0, 0.0]), PLANT.param_vector())
+
+
+def metrics_from_log(resp, onset: float, residual_from: float) -> dict[str, np.ndarray]:
+    e = np.abs(resp.y - resp.ref[:, :2])
+    on = resp.t >= onset
+    integ = on.copy()
+    integ[-1] = False  # left Riemann sum: the last tick holds for no period
+    T = resp.scenario.period
+    return {"iae": (e[integ] * T).sum(0), "ise": (e[integ] ** 2 * T).sum(0), "emax": e[on].max(0),
+            "eres": e[resp.t >= residual_from].max(0), "efinal": e[-1]}
+
+
+@pytest.mark.parametrize("law", [ISMC_NOMINAL, RIC_MEASURED], ids=["ismc-nominal", "ric-ismc-measured"])
+@pytest.mark.parametrize("method", ["generic", "auto"])
+def test_single_nominal_plant_matches_simulate(law, method) -> None:
+    sc = scenario(duration=2.0)
+    resp = simulate(PLANT, law, sc)
+    res = simulate_batch(PLANT, law, sc, PLANT.param_vector()[None, :], onset=0.3, residual_from=1.0,
+                         method=method)
+    ref = metrics_from_log(resp, 0.3, 1.0)
+    for name, value in ref.items():
+        np.testing.assert_allclose(getattr(res, name)[0], value, rtol=0, atol=1e-9, err_msg=name)
+    np.testing.assert_allclose(res.x_final[0], resp.x[-1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res.xc_final[0], resp.xc[-1], rtol=0, atol=1e-12)
+    assert res.finite[0] and res.rows[0] == len(resp.t)
+
+
+def test_soa_equals_generic_bitwise_on_perturbed_plants() -> None:
+    P = perturb(PLANT, 37, 0.3, seed=3)  # not a multiple of the SoA block
+    sc = scenario(duration=0.5)
+    for law in (ISMC_NOMINAL, RIC_MEASURED):
+        a = simulate_batch(PLANT, law, sc, P, onset=0.1, method="generic")
+        b = simulate_batch(PLANT, law, sc, P, onset=0.1, method="soa")
+        assert a.method == "generic" and b.method == "soa"
+        for name in ("iae", "ise", "emax", "eres", "efinal", "x_final", "xc_final", "rows"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+@pytest.mark.parametrize("method", ["generic", "soa"])
+def test_independent_of_chunking_and_threads(method) -> None:
+    numba = pytest.importorskip("numba")
+    P = perturb(PLANT, 20, 0.3, seed=1)
+    sc = scenario(duration=0.3)
+    base = simulate_batch(PLANT, ISMC_NOMINAL, sc, P, onset=0.0, method=method)
+    seen: list[int] = []
+    chunked = simulate_batch(PLANT, ISMC_NOMINAL, sc, P, onset=0.0, chunk=3, progress=seen.append,
+                             method=method)
+    assert seen == [3] * 6 + [2]
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        single = simulate_batch(PLANT, ISMC_NOMINAL, sc, P, onset=0.0, method=method)
+    finally:
+        numba.set_num_threads(before)
+    for other in (chunked, single):
+        for name in ("iae", "ise", "emax", "eres", "efinal", "x_final", "xc_final", "rows"):
+            np.testing.assert_array_equal(getattr(base, name), getattr(other, name), err_msg=name)
+
+
+def test_python_fallback_matches_compiled() -> None:
+    if not is_compiled(PLANT.rhs):
+        pytest.skip("kernels are not compiled here (SMRIC_NO_JIT or no numba)")
+    plant = dataclasses.replace(PLANT, rhs=PLANT.rhs.py_func, measure=PLANT.measure.py_func)
+    law = dataclasses.replace(RIC_MEASURED, init=RIC_MEASURED.init.py_func,
+                              output=RIC_MEASURED.output.py_func, deriv=RIC_MEASURED.deriv.py_func)
+    P = perturb(PLANT, 3, 0.3, seed=2)
+    sc = scenario(duration=0.05)
+    fast = simulate_batch(PLANT, RIC_MEASURED, sc, P, onset=0.0)
+    slow = simulate_batch(plant, law, sc, P, onset=0.0)
+    assert slow.method == "python" and not slow.compiled
+    for name in ("iae", "ise", "emax", "eres", "efinal", "x_final", "xc_final"):
+        np.testing.assert_allclose(getattr(slow, name), getattr(fast, name), rtol=0, atol=1e-12, err_msg=name)
+    with pytest.raises(Exception):
+        simulate_batch(plant, law, sc, P, onset=0.0, method="soa")
+
+
+def test_divergence_is_reported_like_simulate() -> None:
+    # a huge input gain makes the sampled sliding-mode loop blow up within the run
+    params = PLANT.param_vector({"b1": 1e6, "b2": 1e6})
+    sc = scenario(duration=0.5)
+    resp = simulate(PLANT, ISMC_NOMINAL, dataclasses.replace(sc, params=params))
+    assert not resp.completed
+    P = np.vstack([PLANT.param_vector(), params])
+    for method in ("generic", "soa"):
+        res = simulate_batch(PLANT, ISMC_NOMINAL, sc, P, onset=0.0, residual_from=0.0, method=method)
+        assert res.finite.tolist() == [True, False]
+        assert res.rows[1] == len(resp.t)
+        ref = metrics_from_log(resp, 0.0, 0.0)
+        # the last kept tick of a stopped run is not the scenario's last, so it is integrated too
+        last = np.abs(resp.y[-1] - resp.ref[-1, :2]) * sc.period
+        np.testing.assert_allclose(res.iae[1], ref["iae"] + last, rtol=1e-12)
+        np.testing.assert_array_equal(res.emax[1], ref["emax"])
+        np.testing.assert_array_equal(res.efinal[1], ref["efinal"])
+
+
+def test_perturb_seeded_and_bounded() -> None:
+    a = perturb(PLANT, 500, 0.3, seed=7)
+    b = perturb(PLANT, 500, 0.3, seed=7)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, perturb(PLANT, 500, 0.3, seed=8))
+    nominal = PLANT.param_vector()
+    np.testing.assert_array_equal(a[0], nominal)
+    ratio = a[1:] / nominal
+    assert ratio.min() >= 0.7 and ratio.max() <= 1.3 and ratio.std() > 0.1
+    only = perturb(PLANT, 50, 0.3, seed=7, names=["a1", "b2"], nominal_first=False)
+    changed = np.any(only != nominal, axis=0)
+    assert [n for n, c in zip(PLANT.params, changed) if c] == ["a1", "b2"]
+    with pytest.raises(Exception):
+        perturb(PLANT, 5, 0.3, names=["nope"])
+
+
+def test_to_table_has_one_row_per_plant() -> None:
+    P = perturb(PLANT, 4, 0.3, seed=0)
+    res = simulate_batch(PLANT, ISMC_NOMINAL, scenario(duration=0.05), P, onset=0.0)
+    tab = res.to_table()
+    assert tab.num_rows == 4
+    for col in ("run", "a1", "kw2", "iae_y1", "ise_y2", "emax_y1", "eres_y2", "efinal_y1", "finite",
+                "x1_final", "int_e2_final"):
+        assert col in tab.column_names
+    np.testing.assert_array_equal(tab.column("a1").to_numpy(), P[:, 0])
