@@ -9,6 +9,19 @@ import numpy as np
 
 
 @dataclass(frozen=True)
+class PlantCore:
+    """Scalar cores of a plant's kernels, for the specialised loops (:mod:`smric_cli.sim.codegen`).
+
+    ``rhs(t, x, u, w, p) -> dx`` and ``measure(t, x, dx, p) -> m`` take and return tuples of
+    floats (``p`` is the parameter array).  They must be module-level functions compiled with
+    :func:`plants.kernels.inline` so a generated loop can import and inline them.
+    """
+
+    rhs: Callable[..., tuple[float, ...]]
+    measure: Callable[..., tuple[float, ...]]
+
+
+@dataclass(frozen=True)
 class Plant:
     """A continuous-time plant ``x' = rhs(t, x, u, w, p)`` with named signals.
 
@@ -30,6 +43,8 @@ class Plant:
         The input that leaves the plant safe (written on every stop).
     output_index
         Which entries of ``x`` are the outputs ``y`` (positions for mechanical plants).
+    core
+        Optional scalar cores of ``rhs``/``measure``: the fast path of the simulation loops.
     """
 
     name: str
@@ -47,6 +62,7 @@ class Plant:
     u_max: tuple[float, ...]
     output_index: tuple[int, ...]
     safe_output: tuple[float, ...] = field(default=())
+    core: PlantCore | None = None
 
     def __post_init__(self) -> None:
         if not self.safe_output:

@@ -49,9 +49,10 @@ def test_zoh_converges_to_continuous_control_as_period_shrinks() -> None:
 
 
 def test_python_slow_path_matches_compiled_kernels() -> None:
-    plant = dataclasses.replace(PLANT, rhs=PLANT.rhs.py_func, measure=PLANT.measure.py_func)
+    plant = dataclasses.replace(PLANT, rhs=PLANT.rhs.py_func, measure=PLANT.measure.py_func, core=None)
     law = RIC_ISMC.build()
-    slow_law = dataclasses.replace(law, init=law.init.py_func, output=law.output.py_func, deriv=law.deriv.py_func)
+    slow_law = dataclasses.replace(law, init=law.init.py_func, output=law.output.py_func, deriv=law.deriv.py_func,
+                                   core=None)
     fast = simulate(PLANT, law, _scenario(0.05))
     slow = simulate(plant, slow_law, _scenario(0.05))
     assert fast.compiled and not slow.compiled
@@ -77,3 +78,21 @@ def test_config_period_must_be_positive() -> None:
     cfg["controller"]["period"] = 0.0
     with pytest.raises(ValueError, match="controller.period"):
         build_run(cfg, origin)
+
+
+@pytest.mark.parametrize("name", ["ndobc", "ndob-ismc", "ismc", "ric-ismc"])
+def test_specialised_loop_equals_generic_loop_bit_for_bit(name: str) -> None:
+    """The generated loop (scalar cores inlined) and the function-pointer loop are one algorithm."""
+    from smric_cli.config import load_controller
+
+    spec = load_controller(name)
+    law = spec.build(options={"switching": "sat", "phi": 0.05}) if spec.options else spec.build()
+    sc = dataclasses.replace(_scenario(6.0), x0=np.array([0.2, -0.1, 0.05, 0.0]))
+    fast = simulate(PLANT, law, sc, loop="specialised")
+    slow = simulate(PLANT, law, sc, loop="generic")
+    assert fast.loop == "specialised" and slow.loop == "generic"
+    for a, b in ((fast.x, slow.x), (fast.u_cmd, slow.u_cmd), (fast.diag, slow.diag), (fast.xc, slow.xc)):
+        np.testing.assert_array_equal(a, b)
+    cont = dataclasses.replace(sc, period=0.0, step=1e-3, duration=2.0)
+    np.testing.assert_array_equal(simulate_continuous(PLANT, law, cont, loop="specialised"),
+                                  simulate_continuous(PLANT, law, cont, loop="generic"))

@@ -7,6 +7,10 @@
 All parameters are 1 nominally, which gives the paper's plant.  The expressions keep the
 operation order of ``shared/bench/reference_loop.c`` so that the nominal plant reproduces the C
 reference bit for bit (a factor 1.0 is exact in IEEE arithmetic).
+
+The maths is written once, in the scalar cores ``rhs_core`` and ``measure_core``; the array
+kernels ``rhs`` and ``measure`` (the generic interface of :mod:`plants.kernels`) only unpack and
+pack around them.
 """
 
 from __future__ import annotations
@@ -15,29 +19,40 @@ import math
 
 import numpy as np
 
-from plants.kernels import MEASURE, RHS, kernel
+from plants.kernels import MEASURE, RHS, inline, kernel
 
 #: Parameter names, in kernel order.
 PARAM_NAMES = ("a1", "a2", "a3", "a4", "a5", "a6", "b1", "b2", "kw1", "kw2")
 
+Vec = tuple[float, ...]
 
-@kernel(RHS)
-def rhs(t: float, x: np.ndarray, u: np.ndarray, w: np.ndarray, p: np.ndarray, dx: np.ndarray) -> None:
+
+@inline
+def rhs_core(t: float, x: Vec, u: Vec, w: Vec, p: np.ndarray) -> Vec:
     """State derivative of plant (1)."""
     x1 = x[0]
     x2 = x[1]
-    dx[0] = -p[0] * x1 + p[1] * (x1 * x2) + p[2] * x[2] + p[8] * w[0]
-    dx[1] = p[3] * math.sin(x1) + p[4] * (x2 * x2) + p[5] * x[3] + p[9] * w[1]
-    dx[2] = x[3] + p[6] * u[0]
-    dx[3] = p[7] * u[1]
+    return (-p[0] * x1 + p[1] * (x1 * x2) + p[2] * x[2] + p[8] * w[0],
+            p[3] * math.sin(x1) + p[4] * (x2 * x2) + p[5] * x[3] + p[9] * w[1],
+            x[3] + p[6] * u[0],
+            p[7] * u[1])
+
+
+@inline
+def measure_core(t: float, x: Vec, dx: Vec, p: np.ndarray) -> Vec:
+    """Full state plus an ideal differentiator of the outputs: ``m = (x1..x4, y1', y2')``."""
+    return (x[0], x[1], x[2], x[3], dx[0], dx[1])
+
+
+@kernel(RHS)
+def rhs(t: float, x: np.ndarray, u: np.ndarray, w: np.ndarray, p: np.ndarray, dx: np.ndarray) -> None:
+    d = rhs_core(t, (x[0], x[1], x[2], x[3]), (u[0], u[1]), (w[0], w[1]), p)
+    for i in range(4):
+        dx[i] = d[i]
 
 
 @kernel(MEASURE)
 def measure(t: float, x: np.ndarray, dx: np.ndarray, p: np.ndarray, m: np.ndarray) -> None:
-    """Full state plus an ideal differentiator of the outputs: ``m = (x1..x4, y1', y2')``."""
-    m[0] = x[0]
-    m[1] = x[1]
-    m[2] = x[2]
-    m[3] = x[3]
-    m[4] = dx[0]
-    m[5] = dx[1]
+    v = measure_core(t, (x[0], x[1], x[2], x[3]), (dx[0], dx[1], dx[2], dx[3]), p)
+    for i in range(6):
+        m[i] = v[i]

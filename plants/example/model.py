@@ -1,7 +1,7 @@
 """The :class:`~plants.base.Plant` record of the numerical example."""
 
-from plants.base import Plant
-from plants.example.dynamics import PARAM_NAMES, measure, rhs
+from plants.base import Plant, PlantCore
+from plants.example.dynamics import PARAM_NAMES, measure, measure_core, rhs, rhs_core
 
 PLANT = Plant(
     name="example",
@@ -19,4 +19,5 @@ PLANT = Plant(
     u_min=(-1e6, -1e6),
     u_max=(1e6, 1e6),
     output_index=(0, 1),
+    core=PlantCore(rhs=rhs_core, measure=measure_core),
 )

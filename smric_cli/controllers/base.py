@@ -27,6 +27,20 @@ SWITCHING = {"sgn": 0.0, "sat": 1.0, "tanh": 2.0}
 
 
 @dataclass(frozen=True)
+class LawCore:
+    """Scalar cores of a law's kernels, for the specialised loops (:mod:`smric_cli.sim.codegen`).
+
+    ``init(m, ref, g) -> xc``, ``output(t, m, ref, xc, g) -> (u, diag)`` and
+    ``deriv(t, m, ref, xc, g) -> dxc`` over tuples of floats (``g`` is the gain array); module-level
+    functions compiled with :func:`plants.kernels.inline`.
+    """
+
+    init: Callable[..., tuple[float, ...]]
+    output: Callable[..., tuple[tuple[float, ...], tuple[float, ...]]]
+    deriv: Callable[..., tuple[float, ...]]
+
+
+@dataclass(frozen=True)
 class ControlLaw:
     """A built controller: kernels plus the resolved gain vector.
 
@@ -44,6 +58,8 @@ class ControlLaw:
         Whether ``output`` reads measured output derivatives (so the loop must provide them).
     estimates
         What ``dhat*`` estimates, for plots and reports.
+    core
+        Optional scalar cores of the kernels: the fast path of the simulation loops.
     """
 
     name: str
@@ -55,6 +71,7 @@ class ControlLaw:
     deriv: Callable[..., None]
     needs_ydot: bool = True
     estimates: str = ""
+    core: LawCore | None = None
 
     @property
     def gain_vector(self) -> np.ndarray:

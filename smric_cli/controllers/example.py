@@ -12,6 +12,9 @@ reference vector is ``ref = (r1, r2, r1', r2', r1'', r2'')``.
   ``f1``): ``u_eq2 = -cos(x1) f1 - (2 x2 + c3) f2 - c4 x2 + r2'' + c3 r2' + c4 r2``.
 * ``ric-ismc`` (24)-(25): ``ismc`` plus ``u_est = -eta sigma``.
 
+The maths is written once, in the scalar ``*_core`` functions (the fast path of the simulation
+loops); the array kernels of the generic interface unpack, call them, and pack.
+
 The derivations are checked in ``tests/test_equivalent_control.py`` against finite differences
 of the plant, not against these formulas.
 """
@@ -23,28 +26,26 @@ from typing import Any
 
 import numpy as np
 
-from plants.kernels import CTRL_DERIV, CTRL_INIT, CTRL_OUTPUT, kernel
-from smric_cli.controllers.base import SWITCHING, ControllerSpec, ControlLaw
+from plants.kernels import CTRL_DERIV, CTRL_INIT, CTRL_OUTPUT, inline, kernel
+from smric_cli.controllers.base import SWITCHING, ControllerSpec, ControlLaw, LawCore
 from smric_cli.controllers.switching import switch
 
+Vec = tuple[float, ...]
+
 # ----------------------------------------------------------------------------------------------
-# NDOB-based laws.  Gain vector: c11 c10 c21 c20 l beta1 beta2 switching phi.
+# NDOB-based laws.  Gain vector: c11 c10 c21 c20 l beta1 beta2 switching phi smc (1: ndob-ismc).
 # States: zw1 zw2 (observer), s1 s2 (integrals of e; unused by ndobc).
 # ----------------------------------------------------------------------------------------------
 
 
-@kernel(CTRL_INIT)
-def _ndob_init(m: np.ndarray, ref: np.ndarray, g: np.ndarray, xc: np.ndarray) -> None:
+@inline
+def ndob_init_core(m: Vec, ref: Vec, g: np.ndarray) -> Vec:
     # z(0) = -lambda(x(0)) so that w_hat(0) = 0.
-    xc[0] = -g[4] * m[0]
-    xc[1] = -g[4] * m[1]
-    xc[2] = 0.0
-    xc[3] = 0.0
+    return (-g[4] * m[0], -g[4] * m[1], 0.0, 0.0)
 
 
-@kernel(CTRL_OUTPUT)
-def _ndob_output(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
-                 u: np.ndarray, diag: np.ndarray) -> None:
+@inline
+def ndob_output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tuple[Vec, Vec]:
     x1 = m[0]
     x2 = m[1]
     x4 = m[3]
@@ -65,53 +66,27 @@ def _ndob_output(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np
     v2 = ref[5] - c21 * (f2 - ref[3]) - c20 * e2
     gw1 = (1.0 - x2 - c11) * w1 - x1 * w2  # Gamma(x) w_hat, (16)
     gw2 = -cx1 * w1 - (c21 + 2.0 * x2) * w2
-    u[0] = -b1 + v1 + gw1
-    u[1] = -b2 + v2 + gw2
-    diag[2] = w1
-    diag[3] = w2
-    if g[9] != 0.0:  # ndob-ismc: sigma of (17) and the switching term (19)
-        s1 = (f1 - ref[2]) + c11 * e1 + c10 * xc[2] + w1
-        s2 = (f2 - ref[3]) + c21 * e2 + c20 * xc[3] + w2
-        u[0] -= g[5] * switch(s1, g[7], g[8])
-        u[1] -= g[6] * switch(s2, g[7], g[8])
-        diag[0] = s1
-        diag[1] = s2
-        diag[4] = 0.5 * (s1 * s1 + s2 * s2)
-    else:
-        diag[0] = math.nan
-        diag[1] = math.nan
-        diag[4] = math.nan
+    u1 = -b1 + v1 + gw1
+    u2 = -b2 + v2 + gw2
+    if g[9] == 0.0:  # ndobc: no surface
+        return (u1, u2), (math.nan, math.nan, w1, w2, math.nan)
+    # ndob-ismc: sigma of (17), nominal e' plus w_hat, and the switching term (19)
+    s1 = (f1 - ref[2]) + c11 * e1 + c10 * xc[2] + w1
+    s2 = (f2 - ref[3]) + c21 * e2 + c20 * xc[3] + w2
+    u1 -= g[5] * switch(s1, g[7], g[8])
+    u2 -= g[6] * switch(s2, g[7], g[8])
+    return (u1, u2), (s1, s2, w1, w2, 0.5 * (s1 * s1 + s2 * s2))
 
 
-@kernel(CTRL_DERIV)
-def _ndob_deriv(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
-                dxc: np.ndarray) -> None:
+@inline
+def ndob_deriv_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> Vec:
     x1 = m[0]
     x2 = m[1]
     f1 = -x1 + x1 * x2 + m[2]
     f2 = math.sin(x1) + x2 * x2 + m[3]
     lg = g[4]
     # (11): z' = -l [p (lambda + z) + f + g u]; g u has no x1, x2 component.
-    dxc[0] = -lg * (lg * x1 + xc[0] + f1)
-    dxc[1] = -lg * (lg * x2 + xc[1] + f2)
-    dxc[2] = x1 - ref[0]
-    dxc[3] = x2 - ref[1]
-
-
-def _build_ndob(name: str, switching: bool) -> Any:
-    def build(gains: dict[str, float], options: dict[str, Any]) -> ControlLaw:
-        g = {k: gains[k] for k in ("c11", "c10", "c21", "c20", "l")}
-        g["beta1"] = gains.get("beta1", 0.0) if switching else 0.0
-        g["beta2"] = gains.get("beta2", 0.0) if switching else 0.0
-        g["switching"] = SWITCHING[options.get("switching", "sgn")]
-        g["phi"] = float(options.get("phi", 1.0))
-        g["smc"] = 1.0 if switching else 0.0
-        return ControlLaw(
-            name=name, gains=g, states=("zw1", "zw2", "int_e1", "int_e2"),
-            diagnostics=("sigma1", "sigma2", "dhat1", "dhat2", "V"),
-            init=_ndob_init, output=_ndob_output, deriv=_ndob_deriv, needs_ydot=False,
-            estimates="w (NDOB estimate of the mismatched disturbance)")
-    return build
+    return (-lg * (lg * x1 + xc[0] + f1), -lg * (lg * x2 + xc[1] + f2), x1 - ref[0], x2 - ref[1])
 
 
 # ----------------------------------------------------------------------------------------------
@@ -120,15 +95,13 @@ def _build_ndob(name: str, switching: bool) -> Any:
 # ----------------------------------------------------------------------------------------------
 
 
-@kernel(CTRL_INIT)
-def _ismc_init(m: np.ndarray, ref: np.ndarray, g: np.ndarray, xc: np.ndarray) -> None:
-    xc[0] = 0.0
-    xc[1] = 0.0
+@inline
+def ismc_init_core(m: Vec, ref: Vec, g: np.ndarray) -> Vec:
+    return (0.0, 0.0)
 
 
-@kernel(CTRL_OUTPUT)
-def _ismc_output(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
-                 u: np.ndarray, diag: np.ndarray) -> None:
+@inline
+def ismc_output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tuple[Vec, Vec]:
     x1 = m[0]
     x2 = m[1]
     x4 = m[3]
@@ -151,13 +124,61 @@ def _ismc_output(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np
     ueq2 = -math.cos(x1) * f1 - (2.0 * x2 + c3) * f2 - c4 * x2 + (ref[5] + c3 * ref[3] + c4 * ref[1])
     est1 = -(g[6] * s1 + g[7] * s2)  # (25); zero for ismc
     est2 = -(g[8] * s1 + g[9] * s2)
-    u[0] = ueq1 - g[4] * switch(s1, g[10], g[11]) + est1
-    u[1] = ueq2 - g[5] * switch(s2, g[10], g[11]) + est2
-    diag[0] = s1
-    diag[1] = s2
-    diag[2] = est1
-    diag[3] = est2
-    diag[4] = 0.5 * (s1 * s1 + s2 * s2)
+    u1 = ueq1 - g[4] * switch(s1, g[10], g[11]) + est1
+    u2 = ueq2 - g[5] * switch(s2, g[10], g[11]) + est2
+    return (u1, u2), (s1, s2, est1, est2, 0.5 * (s1 * s1 + s2 * s2))
+
+
+@inline
+def ismc_deriv_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> Vec:
+    return (m[0] - ref[0], m[1] - ref[1])
+
+
+# Array kernels (the generic interface of plants.kernels): unpack, call the core, pack.
+
+
+@kernel(CTRL_INIT)
+def _ndob_init(m: np.ndarray, ref: np.ndarray, g: np.ndarray, xc: np.ndarray) -> None:
+    v = ndob_init_core((m[0], m[1], m[2], m[3], m[4], m[5]), (ref[0], ref[1], ref[2], ref[3], ref[4], ref[5]), g)
+    for i in range(4):
+        xc[i] = v[i]
+
+
+@kernel(CTRL_OUTPUT)
+def _ndob_output(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
+                 u: np.ndarray, diag: np.ndarray) -> None:
+    uu, dd = ndob_output_core(t, (m[0], m[1], m[2], m[3], m[4], m[5]),
+                              (ref[0], ref[1], ref[2], ref[3], ref[4], ref[5]), (xc[0], xc[1], xc[2], xc[3]), g)
+    u[0] = uu[0]
+    u[1] = uu[1]
+    for i in range(5):
+        diag[i] = dd[i]
+
+
+@kernel(CTRL_DERIV)
+def _ndob_deriv(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
+                dxc: np.ndarray) -> None:
+    v = ndob_deriv_core(t, (m[0], m[1], m[2], m[3], m[4], m[5]), (ref[0], ref[1], ref[2], ref[3], ref[4], ref[5]),
+                        (xc[0], xc[1], xc[2], xc[3]), g)
+    for i in range(4):
+        dxc[i] = v[i]
+
+
+@kernel(CTRL_INIT)
+def _ismc_init(m: np.ndarray, ref: np.ndarray, g: np.ndarray, xc: np.ndarray) -> None:
+    xc[0] = 0.0
+    xc[1] = 0.0
+
+
+@kernel(CTRL_OUTPUT)
+def _ismc_output(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
+                 u: np.ndarray, diag: np.ndarray) -> None:
+    uu, dd = ismc_output_core(t, (m[0], m[1], m[2], m[3], m[4], m[5]),
+                              (ref[0], ref[1], ref[2], ref[3], ref[4], ref[5]), (xc[0], xc[1]), g)
+    u[0] = uu[0]
+    u[1] = uu[1]
+    for i in range(5):
+        diag[i] = dd[i]
 
 
 @kernel(CTRL_DERIV)
@@ -165,6 +186,26 @@ def _ismc_deriv(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.
                 dxc: np.ndarray) -> None:
     dxc[0] = m[0] - ref[0]
     dxc[1] = m[1] - ref[1]
+
+
+_NDOB_CORE = LawCore(init=ndob_init_core, output=ndob_output_core, deriv=ndob_deriv_core)
+_ISMC_CORE = LawCore(init=ismc_init_core, output=ismc_output_core, deriv=ismc_deriv_core)
+
+
+def _build_ndob(name: str, switching: bool) -> Any:
+    def build(gains: dict[str, float], options: dict[str, Any]) -> ControlLaw:
+        g = {k: gains[k] for k in ("c11", "c10", "c21", "c20", "l")}
+        g["beta1"] = gains.get("beta1", 0.0) if switching else 0.0
+        g["beta2"] = gains.get("beta2", 0.0) if switching else 0.0
+        g["switching"] = SWITCHING[options.get("switching", "sgn")]
+        g["phi"] = float(options.get("phi", 1.0))
+        g["smc"] = 1.0 if switching else 0.0
+        return ControlLaw(
+            name=name, gains=g, states=("zw1", "zw2", "int_e1", "int_e2"),
+            diagnostics=("sigma1", "sigma2", "dhat1", "dhat2", "V"),
+            init=_ndob_init, output=_ndob_output, deriv=_ndob_deriv, needs_ydot=False,
+            estimates="w (NDOB estimate of the mismatched disturbance)", core=_NDOB_CORE)
+    return build
 
 
 def _build_ismc(name: str, ric: bool) -> Any:
@@ -180,7 +221,8 @@ def _build_ismc(name: str, ric: bool) -> Any:
             diagnostics=("sigma1", "sigma2", "dhat1", "dhat2", "V"),
             init=_ismc_init, output=_ismc_output, deriv=_ismc_deriv,
             needs_ydot=g["surface"] == 0.0,
-            estimates="u_est = -eta sigma (RIC compensation of the lumped matched disturbance)" if ric else "")
+            estimates="u_est = -eta sigma (RIC compensation of the lumped matched disturbance)" if ric else "",
+            core=_ISMC_CORE)
     return build
 
 

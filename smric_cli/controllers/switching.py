@@ -10,14 +10,14 @@ from plants.kernels import inline
 @inline
 def sgn(s: float) -> float:
     """Sign with ``sgn(0) = 0`` (as in the C reference)."""
-    return float((s > 0.0) - (s < 0.0))
+    return 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
 
 
 @inline
 def switch(s: float, kind: float, phi: float) -> float:
     """``sgn(s)`` (kind 0), ``sat(s/phi)`` (kind 1) or ``tanh(s/phi)`` (kind 2)."""
     if kind == 0.0:
-        return float((s > 0.0) - (s < 0.0))
+        return 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
     if kind == 1.0:
         v = s / phi
         return 1.0 if v > 1.0 else (-1.0 if v < -1.0 else v)

@@ -107,6 +107,7 @@ def run_metadata(resp: Any, config: dict[str, Any], report: dict[str, Any]) -> d
         "transport": "offline-sim",
         "sim": {"duration": resp.scenario.duration, "substeps": resp.scenario.substeps,
                 "step": resp.scenario.period / resp.scenario.substeps, "compiled": resp.compiled,
+                "loop": resp.loop,
                 "integrator": "rk4, controller ZOH, forward-Euler controller states"},
         "report": report,
         "completed": resp.completed,

@@ -13,7 +13,7 @@ from plants.kernels import is_compiled
 from smric_cli.controllers.base import ControlLaw
 from smric_cli.errors import ConfigError
 from smric_cli.signals import Signal, table
-from smric_cli.sim import loops
+from smric_cli.sim import codegen, loops
 
 
 @dataclass(frozen=True)
@@ -83,6 +83,7 @@ class SimResponse:
     completed: bool = True
     message: str = ""
     compiled: bool = True
+    loop: str = "specialised"
     extra: dict[str, object] = field(default_factory=dict)
 
     @property
@@ -90,11 +91,33 @@ class SimResponse:
         return self.x[:, list(self.plant.output_index)]
 
 
-def simulate(plant: Plant, law: ControlLaw, scenario: Scenario) -> SimResponse:
+LOOPS = ("auto", "specialised", "generic", "python")
+
+
+def choose_loop(plant: Plant, law: ControlLaw, loop: str = "auto") -> str:
+    """Which implementation runs: ``specialised`` (generated, scalar cores inlined; fastest),
+    ``generic`` (compiled array kernels through function pointers) or ``python``.
+
+    ``auto`` takes the fastest one the plant and controller support.
+    """
+    if loop not in LOOPS:
+        raise ConfigError(f"unknown loop {loop!r}; known: {', '.join(LOOPS)}", "loop")
+    compiled = all(is_compiled(f) for f in (plant.rhs, plant.measure, law.init, law.output, law.deriv))
+    if loop == "auto":
+        return "specialised" if codegen.available(plant, law) else ("generic" if compiled else "python")
+    if loop == "specialised" and not codegen.available(plant, law):
+        raise ConfigError(f"{plant.name}/{law.name} have no compiled scalar cores", "loop")
+    if loop == "generic" and not compiled:
+        raise ConfigError(f"{plant.name}/{law.name} kernels are not compiled", "loop")
+    return loop
+
+
+def simulate(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "auto") -> SimResponse:
     """Run ``law`` on ``plant`` for ``scenario`` with a sampled (ZOH) controller.
 
     The plant takes ``scenario.substeps`` RK4 steps of ``period / substeps`` per controller tick;
-    the controller's internal state advances by forward Euler over the period.  Deterministic.
+    the controller's internal state advances by forward Euler over the period.  Deterministic;
+    the three ``loop`` implementations give the same numbers (see :func:`choose_loop`).
     """
     scenario.check(plant)
     if scenario.period <= 0:
@@ -119,15 +142,20 @@ def simulate(plant: Plant, law: ControlLaw, scenario: Scenario) -> SimResponse:
     U = np.zeros((n_rows, nu))
     D = np.full((n_rows, len(law.diagnostics)), np.nan)
     XC = np.zeros((n_rows, len(law.states)))
-    compiled = all(is_compiled(f) for f in (plant.rhs, plant.measure, law.init, law.output, law.deriv))
-    loop = loops.sampled_loop if compiled else loops.sampled_loop_py
+    which = choose_loop(plant, law, loop)
     lo = np.array(plant.u_min, dtype=np.float64)
     hi = np.array(plant.u_max, dtype=np.float64)
+    x0 = np.asarray(scenario.x0, dtype=np.float64)
     with np.errstate(all="ignore"):
-        done = loop(plant.rhs, plant.measure, law.init, law.output, law.deriv,
-                    np.asarray(scenario.x0, dtype=np.float64), scenario.params, law.gain_vector,
-                    len(law.states), len(law.diagnostics), wtab, rtab, scenario.substeps, h,
-                    law.needs_ydot, lo, hi, X, M, UC, U, D, XC)
+        if which == "specialised":
+            done = codegen.loops_for(plant, law).sampled(
+                x0, scenario.params, law.gain_vector, wtab, rtab, scenario.substeps, h, law.needs_ydot,
+                lo, hi, X, M, UC, U, D, XC)
+        else:
+            run = loops.sampled_loop if which == "generic" else loops.sampled_loop_py
+            done = run(plant.rhs, plant.measure, law.init, law.output, law.deriv, x0, scenario.params,
+                       law.gain_vector, len(law.states), len(law.diagnostics), wtab, rtab,
+                       scenario.substeps, h, law.needs_ydot, lo, hi, X, M, UC, U, D, XC)
     ok = done == n_rows
     message = "" if ok else f"state or control went non-finite at t = {done * scenario.period:.6g} s; " \
                             f"{done} of {n_rows} rows kept"
@@ -135,10 +163,10 @@ def simulate(plant: Plant, law: ControlLaw, scenario: Scenario) -> SimResponse:
     return SimResponse(plant=plant, law=law, scenario=scenario, t=t[keep], x=X[keep], m=M[keep],
                        xc=XC[keep], u_cmd=UC[keep], u=U[keep], diag=D[keep],
                        w=wtab[0:3 * n_steps + 1:3 * scenario.substeps][keep], ref=rtab[keep],
-                       completed=ok, message=message, compiled=compiled)
+                       completed=ok, message=message, compiled=which != "python", loop=which)
 
 
-def simulate_continuous(plant: Plant, law: ControlLaw, scenario: Scenario) -> np.ndarray:
+def simulate_continuous(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "auto") -> np.ndarray:
     """Integrate plant and controller states together, control recomputed at every RK4 stage.
 
     Returns the final augmented state ``(x, xc)``.  This is the benchmark workload's form; it
@@ -156,10 +184,14 @@ def simulate_continuous(plant: Plant, law: ControlLaw, scenario: Scenario) -> np
     wtab = np.ascontiguousarray(table(scenario.disturbances, stage_t))
     rtab = np.ascontiguousarray(table(scenario.references, stage_t, orders=3))
     z = np.zeros(plant.n_states + len(law.states))
-    compiled = all(is_compiled(f) for f in (plant.rhs, plant.measure, law.init, law.output, law.deriv))
-    loop = loops.continuous_loop if compiled else loops.continuous_loop_py
-    loop(plant.rhs, plant.measure, law.init, law.output, law.deriv,
-         np.asarray(scenario.x0, dtype=np.float64), scenario.params, law.gain_vector,
-         len(law.states), len(law.diagnostics), wtab, rtab, n_steps, h, len(plant.measurements),
-         len(plant.inputs), law.needs_ydot, z)
+    x0 = np.asarray(scenario.x0, dtype=np.float64)
+    which = choose_loop(plant, law, loop)
+    if which == "specialised":
+        codegen.loops_for(plant, law).continuous(x0, scenario.params, law.gain_vector, wtab, rtab, n_steps, h,
+                                                 law.needs_ydot, z)
+        return z
+    run = loops.continuous_loop if which == "generic" else loops.continuous_loop_py
+    run(plant.rhs, plant.measure, law.init, law.output, law.deriv, x0, scenario.params, law.gain_vector,
+        len(law.states), len(law.diagnostics), wtab, rtab, n_steps, h, len(plant.measurements),
+        len(plant.inputs), law.needs_ydot, z)
     return z

@@ -1,0 +1,324 @@
+"""Specialised closed loops for plants and controllers that provide scalar cores.
+
+Why this exists: the generic loops of :mod:`smric_cli.sim.loops` call kernels through function
+pointers over small arrays, which costs about 10x the C reference per RK4 step.  Kernels written
+as scalar functions over tuples (``PlantCore``/``LawCore``), called *directly* from a loop that
+numba can inline them into, run at C speed.  numba caches only module-level functions of real
+files, and a function that receives other functions as arguments is not cacheable, so the loop
+for one (plant, controller) pair is written out as a small Python module in smric's cache folder,
+importing the cores by name; numba's disk cache then works as for any module.
+
+The generated module holds three loops with exactly the operation order of the generic ones
+(so results agree to the last bit, which the tests check):
+
+* ``sampled``: the ZOH loop of :func:`smric_cli.sim.engine.simulate`, logging every tick;
+* ``continuous``: control recomputed at every RK4 stage (:func:`simulate_continuous`);
+* ``batch``: the sampled loop for many parameter rows in parallel, with online metrics
+  (:func:`smric_cli.sim.batch.simulate_batch`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import inspect
+import os
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+from typing import Any, Callable
+
+from plants.base import Plant, PlantCore
+from plants.kernels import HAVE_NUMBA
+from smric_cli.controllers.base import ControlLaw, LawCore
+
+VERSION = 1  # bump when the template changes
+
+
+@dataclass(frozen=True)
+class Sizes:
+    nx: int
+    nu: int
+    nw: int
+    nm: int
+    nr: int
+    nxc: int
+    nd: int
+    ny: int
+
+
+def _tup(fmt: str, n: int) -> str:
+    """``(fmt(0), fmt(1), ...)`` as source, a valid tuple for any ``n``."""
+    items = [fmt.format(i=i) for i in range(n)]
+    return "(" + ", ".join(items) + ("," if n == 1 else "") + ")"
+
+
+def _target(fn: Callable[..., Any]) -> tuple[str, str]:
+    base = getattr(fn, "py_func", fn)
+    return base.__module__, base.__qualname__
+
+
+def _source_stamp(fns: list[Callable[..., Any]]) -> str:
+    """Hash of the cores' module sources: numba does not invalidate a cache when a callee changes."""
+    h = hashlib.sha256()
+    for fn in fns:
+        module = sys.modules[_target(fn)[0]]
+        h.update(inspect.getsource(module).encode())
+    return h.hexdigest()[:16]
+
+
+def render(plant: Plant, law: ControlLaw, sizes: Sizes) -> str:
+    """Source of the specialised module for ``plant`` under ``law``."""
+    pc, lc = plant.core, law.core
+    assert pc is not None and lc is not None
+    s = sizes
+    imports = []
+    for alias, fn in (("RHS", pc.rhs), ("MEASURE", pc.measure), ("C_INIT", lc.init),
+                      ("C_OUT", lc.output), ("C_DERIV", lc.deriv)):
+        module, name = _target(fn)
+        imports.append(f"from {module} import {name} as {alias}")
+    zx = _tup("0.0", s.nx)
+    zu = _tup("0.0", s.nu)
+    zxc = _tup("0.0", s.nxc)
+    x0 = _tup("x0[{i}]", s.nx)
+    row_w = lambda r: _tup("wtab[" + r + ", {i}]", s.nw)  # noqa: E731
+    ref_k = _tup("rtab[k, {i}]", s.nr)
+    clip = _tup("min(max(ucmd[{i}], u_lo[{i}]), u_hi[{i}])", s.nu)
+    step_xc = _tup("xc[{i}] + tc * dxc[{i}]", s.nxc)
+    fin = lambda v, n: " and ".join(f"math.isfinite({v}[{i}])" for i in range(n)) or "True"  # noqa: E731
+    axpy = lambda a, k: _tup("x[{i}] + " + a + " * " + k + "[{i}]", s.nx)  # noqa: E731
+    rk = _tup("x[{i}] + h6 * (k1[{i}] + 2.0 * k2[{i}] + 2.0 * k3[{i}] + k4[{i}])", s.nx)
+    # continuous: z = (x, xc) handled as two tuples
+    zaxpy = lambda a, k: (_tup("x[{i}] + " + a + " * " + k + "x[{i}]", s.nx),  # noqa: E731
+                          _tup("xc[{i}] + " + a + " * " + k + "c[{i}]", s.nxc))
+    zrk_x = _tup("x[{i}] + h6 * (k1x[{i}] + 2.0 * k2x[{i}] + 2.0 * k3x[{i}] + k4x[{i}])", s.nx)
+    zrk_c = _tup("xc[{i}] + h6 * (k1c[{i}] + 2.0 * k2c[{i}] + 2.0 * k3c[{i}] + k4c[{i}])", s.nxc)
+    ref_row = lambda r: _tup("rtab[" + r + ", {i}]", s.nr)  # noqa: E731
+    yidx = list(plant.output_index)
+
+    def substeps(indent: str) -> str:
+        lines = [
+            "for s in range(substeps):",
+            "    j = j0 + s",
+            "    ts = j * h",
+            f"    k1 = RHS(ts, x, u, {row_w('3 * j')}, p)",
+            f"    k2 = RHS(ts + h2, {axpy('h2', 'k1')}, u, {row_w('3 * j + 1')}, p)",
+            f"    k3 = RHS(ts + h2, {axpy('h2', 'k2')}, u, {row_w('3 * j + 1')}, p)",
+            f"    k4 = RHS(ts + h, {axpy('h', 'k3')}, u, {row_w('3 * j + 2')}, p)",
+            f"    x = {rk}",
+        ]
+        return "\n".join(indent + ln for ln in lines)
+
+    def stage(name: str, t: str, xs: str, xcs: str, row: str) -> str:
+        return "\n".join([
+            f"        sx = {xs}",
+            f"        sxc = {xcs}",
+            f"        w = {row_w(row)}",
+            f"        ref = {ref_row(row)}",
+            f"        dx = RHS({t}, sx, u, w, p) if needs_ydot else {zx}",
+            f"        m = MEASURE({t}, sx, dx, p)",
+            f"        u, diag = C_OUT({t}, m, ref, sxc, g)",
+            f"        {name}x = RHS({t}, sx, u, w, p)",
+            f"        {name}c = C_DERIV({t}, m, ref, sxc, g)",
+        ])
+
+    k1x, k1c = zaxpy("h2", "k1")
+    k2x, k2c = zaxpy("h2", "k2")
+    k3x, k3c = zaxpy("h", "k3")
+    metrics = "\n".join(
+        f"""            e = abs(x[{yidx[i]}] - ref[{i}])
+            EFIN[b, {i}] = e
+            if t_log >= onset:
+                if k < n_rows - 1:
+                    IAE[b, {i}] += e * period
+                    ISE[b, {i}] += e * e * period
+                if e > EMAX[b, {i}]:
+                    EMAX[b, {i}] = e
+            if t_log >= resid_from and e > ERES[b, {i}]:
+                ERES[b, {i}] = e""" for i in range(s.ny))
+    return f'''"""Generated by smric_cli.sim.codegen (version {VERSION}) for {plant.name} under {law.name}; do not edit."""
+import math
+
+import numpy as np
+{"import numba" if HAVE_NUMBA else ""}
+
+{chr(10).join(imports)}
+
+{"_jit = numba.njit(cache=True)" if HAVE_NUMBA else "_jit = lambda f: f"}
+{"_pjit = numba.njit(cache=True, parallel=True)" if HAVE_NUMBA else "_pjit = lambda f: f"}
+{"prange = numba.prange" if HAVE_NUMBA else "prange = range"}
+
+
+@_jit
+def sampled(x0, p, g, wtab, rtab, substeps, h, needs_ydot, u_lo, u_hi, X, M, UC, U, D, XC):
+    n_rows = X.shape[0]
+    tc = h * substeps
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    x = {x0}
+    u = {zu}
+    xc = {zxc}
+    for k in range(n_rows):
+        t = k * tc
+        j0 = k * substeps
+        dx = RHS(t, x, u, {row_w('3 * j0')}, p) if needs_ydot else {zx}
+        m = MEASURE(t, x, dx, p)
+        ref = {ref_k}
+        if k == 0:
+            xc = C_INIT(m, ref, g)
+        ucmd, diag = C_OUT(t, m, ref, xc, g)
+        for i in range({s.nx}):
+            X[k, i] = x[i]
+        for i in range({s.nm}):
+            M[k, i] = m[i]
+        for i in range({s.nxc}):
+            XC[k, i] = xc[i]
+        for i in range({s.nu}):
+            UC[k, i] = ucmd[i]
+        for i in range({s.nd}):
+            D[k, i] = diag[i]
+        if not ({fin("ucmd", s.nu)}):
+            return k
+        u = {clip}
+        for i in range({s.nu}):
+            U[k, i] = u[i]
+        if k == n_rows - 1:
+            break
+        dxc = C_DERIV(t, m, ref, xc, g)
+        xc = {step_xc}
+{substeps("        ")}
+        if not ({fin("x", s.nx)}):
+            return k + 1
+    return n_rows
+
+
+@_jit
+def continuous(x0, p, g, wtab, rtab, n_steps, h, needs_ydot, z_out):
+    x = {x0}
+    u = {zu}
+    dx = RHS(0.0, x, u, {row_w('0')}, p)
+    m = MEASURE(0.0, x, dx, p)
+    xc = C_INIT(m, {ref_row('0')}, g)
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    done = n_steps
+    for j in range(n_steps):
+        t = j * h
+{stage("k1", "t", "x", "xc", "3 * j")}
+{stage("k2", "t + h2", k1x, k1c, "3 * j + 1")}
+{stage("k3", "t + h2", k2x, k2c, "3 * j + 1")}
+{stage("k4", "t + h", k3x, k3c, "3 * j + 2")}
+        x = {zrk_x}
+        xc = {zrk_c}
+        if not ({fin("x", s.nx)} and {fin("xc", s.nxc)}):
+            done = j + 1
+            break
+    for i in range({s.nx}):
+        z_out[i] = x[i]
+    for i in range({s.nxc}):
+        z_out[{s.nx} + i] = xc[i]
+    return done
+
+
+@_pjit
+def batch(x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi, onset, resid_from,
+          IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF):
+    n_rows = rtab.shape[0]
+    for b in prange(P.shape[0]):
+        p = P[b].copy()  # private: a shared row view's refcount would be contended across threads
+        tc = h * substeps
+        h2 = 0.5 * h
+        h6 = h / 6.0
+        x = {x0}
+        u = {zu}
+        xc = {zxc}
+        for i in range({s.ny}):
+            IAE[b, i] = 0.0
+            ISE[b, i] = 0.0
+            EMAX[b, i] = 0.0
+            ERES[b, i] = 0.0
+            EFIN[b, i] = math.nan
+        done = n_rows
+        for k in range(n_rows):
+            t = k * tc
+            j0 = k * substeps
+            dx = RHS(t, x, u, {row_w('3 * j0')}, p) if needs_ydot else {zx}
+            m = MEASURE(t, x, dx, p)
+            ref = {ref_k}
+            if k == 0:
+                xc = C_INIT(m, ref, g)
+            ucmd, diag = C_OUT(t, m, ref, xc, g)
+            if not ({fin("ucmd", s.nu)}):
+                done = k
+                break
+            t_log = k * period
+{metrics}
+            u = {clip}
+            if k == n_rows - 1:
+                break
+            dxc = C_DERIV(t, m, ref, xc, g)
+            xc = {step_xc}
+{substeps("            ")}
+            if not ({fin("x", s.nx)}):
+                done = k + 1
+                break
+        ROWS[b] = done
+        for i in range({s.nx}):
+            XF[b, i] = x[i]
+        for i in range({s.nxc}):
+            XCF[b, i] = xc[i]
+'''
+
+
+def cache_dir() -> Path:
+    """Where generated modules live: ``$SMRIC_CACHE_DIR``, else ``~/.cache/smric/loops``."""
+    root = os.environ.get("SMRIC_CACHE_DIR")
+    path = Path(root) if root else Path.home() / ".cache" / "smric"
+    path = path / "loops"
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        return path
+    except OSError:  # read-only home: fall back to the temp folder
+        path = Path(tempfile.gettempdir()) / "smric-loops"
+        path.mkdir(parents=True, exist_ok=True)
+        return path
+
+
+_LOADED: dict[str, ModuleType] = {}
+
+
+def sizes_of(plant: Plant, law: ControlLaw) -> Sizes:
+    return Sizes(nx=plant.n_states, nu=len(plant.inputs), nw=len(plant.disturbances),
+                 nm=len(plant.measurements), nr=3 * len(plant.outputs), nxc=len(law.states),
+                 nd=len(law.diagnostics), ny=len(plant.outputs))
+
+
+def available(plant: Plant, law: ControlLaw) -> bool:
+    """True when both sides provide scalar cores and numba is there to compile them."""
+    return HAVE_NUMBA and isinstance(plant.core, PlantCore) and isinstance(law.core, LawCore)
+
+
+def loops_for(plant: Plant, law: ControlLaw) -> ModuleType:
+    """The generated module for ``plant`` under ``law`` (written once, then imported from cache)."""
+    sizes = sizes_of(plant, law)
+    assert plant.core is not None and law.core is not None
+    cores = [plant.core.rhs, plant.core.measure, law.core.init, law.core.output, law.core.deriv]
+    source = render(plant, law, sizes)
+    key = hashlib.sha256(f"{VERSION}|{source}|{_source_stamp(cores)}".encode()).hexdigest()[:20]
+    if key in _LOADED:
+        return _LOADED[key]
+    path = cache_dir() / f"smric_loop_{key}.py"
+    if not path.is_file():
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(source, encoding="utf-8")
+        os.replace(tmp, path)  # atomic: concurrent processes never import half a file
+    name = f"smric_loop_{key}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    _LOADED[key] = module
+    return module
