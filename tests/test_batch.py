@@ -1,4 +1,4 @@
-"""simulate_batch: equivalence to simulate, determinism, SoA == generic == Python, perturb."""
+"""simulate_batch: equivalence to simulate, determinism, specialised == generic == Python, perturb."""
 
 from __future__ import annotations
 
@@ -49,18 +49,18 @@ def test_single_nominal_plant_matches_simulate(law, method) -> None:
     assert res.finite[0] and res.rows[0] == len(resp.t)
 
 
-def test_soa_equals_generic_bitwise_on_perturbed_plants() -> None:
-    P = perturb(PLANT, 37, 0.3, seed=3)  # not a multiple of the SoA block
+def test_specialised_equals_generic_bitwise_on_perturbed_plants() -> None:
+    P = perturb(PLANT, 37, 0.3, seed=3)  # not a multiple of the thread count
     sc = scenario(duration=0.5)
     for law in (ISMC_NOMINAL, RIC_MEASURED):
         a = simulate_batch(PLANT, law, sc, P, onset=0.1, method="generic")
-        b = simulate_batch(PLANT, law, sc, P, onset=0.1, method="soa")
-        assert a.method == "generic" and b.method == "soa"
+        b = simulate_batch(PLANT, law, sc, P, onset=0.1, method="specialised")
+        assert a.method == "generic" and b.method == "specialised"
         for name in ("iae", "ise", "emax", "eres", "efinal", "x_final", "xc_final", "rows"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 
-@pytest.mark.parametrize("method", ["generic", "soa"])
+@pytest.mark.parametrize("method", ["generic", "specialised"])
 def test_independent_of_chunking_and_threads(method) -> None:
     numba = pytest.importorskip("numba")
     P = perturb(PLANT, 20, 0.3, seed=1)
@@ -84,9 +84,10 @@ def test_independent_of_chunking_and_threads(method) -> None:
 def test_python_fallback_matches_compiled() -> None:
     if not is_compiled(PLANT.rhs):
         pytest.skip("kernels are not compiled here (SMRIC_NO_JIT or no numba)")
-    plant = dataclasses.replace(PLANT, rhs=PLANT.rhs.py_func, measure=PLANT.measure.py_func)
+    plant = dataclasses.replace(PLANT, rhs=PLANT.rhs.py_func, measure=PLANT.measure.py_func, core=None)
     law = dataclasses.replace(RIC_MEASURED, init=RIC_MEASURED.init.py_func,
-                              output=RIC_MEASURED.output.py_func, deriv=RIC_MEASURED.deriv.py_func)
+                              output=RIC_MEASURED.output.py_func, deriv=RIC_MEASURED.deriv.py_func,
+                              core=None)
     P = perturb(PLANT, 3, 0.3, seed=2)
     sc = scenario(duration=0.05)
     fast = simulate_batch(PLANT, RIC_MEASURED, sc, P, onset=0.0)
@@ -95,7 +96,7 @@ def test_python_fallback_matches_compiled() -> None:
     for name in ("iae", "ise", "emax", "eres", "efinal", "x_final", "xc_final"):
         np.testing.assert_allclose(getattr(slow, name), getattr(fast, name), rtol=0, atol=1e-12, err_msg=name)
     with pytest.raises(Exception):
-        simulate_batch(plant, law, sc, P, onset=0.0, method="soa")
+        simulate_batch(plant, law, sc, P, onset=0.0, method="specialised")
 
 
 def test_divergence_is_reported_like_simulate() -> None:
@@ -105,7 +106,7 @@ def test_divergence_is_reported_like_simulate() -> None:
     resp = simulate(PLANT, ISMC_NOMINAL, dataclasses.replace(sc, params=params))
     assert not resp.completed
     P = np.vstack([PLANT.param_vector(), params])
-    for method in ("generic", "soa"):
+    for method in ("generic", "specialised"):
         res = simulate_batch(PLANT, ISMC_NOMINAL, sc, P, onset=0.0, residual_from=0.0, method=method)
         assert res.finite.tolist() == [True, False]
         assert res.rows[1] == len(resp.t)
