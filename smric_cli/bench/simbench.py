@@ -99,23 +99,6 @@ def run_reference(exe: Path, mode: str = "rk4", n_steps: int = N_STEPS, dt: floa
     return json.loads(out.strip().splitlines()[-1])  # type: ignore[no-any-return]
 
 
-def _tables(scenario: Any) -> tuple[np.ndarray, np.ndarray, int]:
-    """The stage tables exactly as ``simulate_continuous`` builds them."""
-    from smric_cli.signals import table
-
-    h = scenario.step
-    n_steps = int(round(scenario.duration / h))
-    j = np.arange(n_steps) * h
-    stage_t = np.empty(3 * n_steps + 1)
-    stage_t[0:3 * n_steps:3] = j
-    stage_t[1:3 * n_steps:3] = j + 0.5 * h
-    stage_t[2:3 * n_steps:3] = j + h
-    stage_t[-1] = n_steps * h
-    wtab = np.ascontiguousarray(table(scenario.disturbances, stage_t))
-    rtab = np.ascontiguousarray(table(scenario.references, stage_t, orders=3))
-    return wtab, rtab, n_steps
-
-
 def _median_time(fn: Callable[[], Any], repeats: int) -> float:
     times = []
     for _ in range(max(1, repeats)):
@@ -126,29 +109,41 @@ def _median_time(fn: Callable[[], Any], repeats: int) -> float:
 
 
 def time_ours(n_steps: int = N_STEPS, dt: float = DT, repeats: int = 5) -> dict[str, Any]:
-    """Time the reference workload through smric (loop only, tables and end to end separately)."""
-    from plants.kernels import is_compiled
-    from smric_cli.sim import loops
-    from smric_cli.sim.engine import simulate_continuous
+    """Time the reference workload through smric: the loop ``simulate_continuous`` runs (tables
+    excluded, reported separately), end to end, and the generic function-pointer loop for scale."""
+    from smric_cli.sim import codegen, loops
+    from smric_cli.sim.engine import choose_loop, continuous_tables, simulate_continuous
 
     plant, law, scenario = workload(n_steps, dt)
     final = simulate_continuous(plant, law, scenario)  # warm-up: compile or load numba's cache
-    kernels = (plant.rhs, plant.measure, law.init, law.output, law.deriv)
-    loop = loops.continuous_loop if all(is_compiled(f) for f in kernels) else loops.continuous_loop_py
-    wtab, rtab, n = _tables(scenario)
+    which = choose_loop(plant, law)
+    wtab, rtab, n = continuous_tables(scenario)
     z = np.zeros(plant.n_states + len(law.states))
+    zg = np.zeros_like(z)
     x0 = np.asarray(scenario.x0, dtype=np.float64)
     g = law.gain_vector
+    kernels = (plant.rhs, plant.measure, law.init, law.output, law.deriv)
+    generic = loops.continuous_loop if which != "python" else loops.continuous_loop_py
 
-    def run_loop() -> None:
-        loop(*kernels, x0, scenario.params, g, len(law.states), len(law.diagnostics), wtab, rtab, n,
-             scenario.step, len(plant.measurements), len(plant.inputs), law.needs_ydot, z)
+    def run_generic() -> None:
+        generic(*kernels, x0, scenario.params, g, len(law.states), len(law.diagnostics), wtab, rtab, n,
+                scenario.step, len(plant.measurements), len(plant.inputs), law.needs_ydot, zg)
 
+    if which == "specialised":
+        fast = codegen.loops_for(plant, law).continuous
+
+        def run_loop() -> None:
+            fast(x0, scenario.params, g, wtab, rtab, n, scenario.step, law.needs_ydot, z)
+    else:
+        run_loop = run_generic
     loop_s = _median_time(run_loop, repeats)
-    tables_s = _median_time(lambda: _tables(scenario), repeats)
+    generic_s = _median_time(run_generic, repeats) if which == "specialised" else loop_s
+    if which != "specialised":
+        z = zg
+    tables_s = _median_time(lambda: continuous_tables(scenario), repeats)
     total_s = _median_time(lambda: simulate_continuous(plant, law, scenario), repeats)
-    return {"method": "rk4", "n_steps": n, "dt": dt, "repeats": repeats, "loop_s": loop_s,
-            "per_step_us": loop_s / n * 1e6, "tables_s": tables_s,
+    return {"method": "rk4", "loop": which, "n_steps": n, "dt": dt, "repeats": repeats, "loop_s": loop_s,
+            "per_step_us": loop_s / n * 1e6, "generic_per_step_us": generic_s / n * 1e6, "tables_s": tables_s,
             "per_step_us_end_to_end": total_s / n * 1e6, "final": [float(v) for v in final],
             "final_loop": [float(v) for v in z]}
 
@@ -204,7 +199,7 @@ def time_whole_sim() -> dict[str, Any]:
             out = Path(tmp) / f"run{i}"
             t0 = time.perf_counter()
             proc = subprocess.run([*cmd, "sim", "--plant", "example", "--controller", "ric-ismc", "--out",
-                                   str(out)], capture_output=True, text=True)
+                                   str(out), "--no-report"], capture_output=True, text=True)
             times.append(time.perf_counter() - t0)
             if proc.returncode != 0:
                 return {"skipped": f"smric sim failed ({proc.returncode}): {proc.stderr.strip()[-300:]}"}
@@ -250,8 +245,10 @@ def run(n_steps: int = N_STEPS, repeats: int = 5, reference: Path | None = None,
 def format_lines(r: dict[str, Any]) -> list[str]:
     """The human-readable summary, one figure per line."""
     ours = r["ours"]
-    lines = [f"ours  RK4: {ours['per_step_us']:.4g} us/step (loop, median of {ours['repeats']}; "
-             f"tables {ours['tables_s'] * 1e3:.3g} ms extra, end to end {ours['per_step_us_end_to_end']:.4g} us/step)"]
+    lines = [f"ours  RK4: {ours['per_step_us']:.4g} us/step ({ours['loop']} loop, median of {ours['repeats']}; "
+             f"tables {ours['tables_s'] * 1e3:.3g} ms extra, end to end {ours['per_step_us_end_to_end']:.4g} us/step)",
+             f"ours  RK4 generic function-pointer loop: {ours['generic_per_step_us']:.4g} us/step "
+             "(third-party kernels without scalar cores)"]
     c = r.get("c", {})
     if "skipped" in c:
         lines.append(f"C     RK4: skipped ({c['skipped']})")

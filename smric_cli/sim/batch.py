@@ -33,11 +33,10 @@ from typing import TYPE_CHECKING, Callable, Sequence
 import numpy as np
 
 from plants.base import Plant
-from plants.kernels import CTRL_DERIV, CTRL_INIT, CTRL_OUTPUT, HAVE_NUMBA, MEASURE, RHS, inline, is_compiled
+from plants.kernels import CTRL_DERIV, CTRL_INIT, CTRL_OUTPUT, HAVE_NUMBA, MEASURE, RHS, inline
 from smric_cli.controllers.base import ControlLaw
 from smric_cli.errors import ConfigError
 from smric_cli.sim import codegen
-from smric_cli.signals import table
 
 if TYPE_CHECKING:  # pragma: no cover
     import pyarrow as pa
@@ -332,23 +331,6 @@ def perturb(plant: Plant, n: int, uncertainty: float, seed: int = 0, names: Sequ
     return np.ascontiguousarray(nominal * factors)
 
 
-def _tables(plant: Plant, scenario: "Scenario") -> tuple[np.ndarray, np.ndarray, int, float]:
-    """Disturbance stage table and reference tick table, built as :func:`simulate` builds them."""
-    n_rows = int(round(scenario.duration / scenario.period)) + 1
-    n_steps = (n_rows - 1) * scenario.substeps
-    h = scenario.period / scenario.substeps
-    t_steps = np.arange(n_steps + 1) * h
-    stage_t = np.empty(3 * n_steps + 1)
-    stage_t[0:3 * n_steps:3] = t_steps[:-1]
-    stage_t[1:3 * n_steps:3] = t_steps[:-1] + 0.5 * h
-    stage_t[2:3 * n_steps:3] = t_steps[:-1] + h
-    stage_t[-1] = t_steps[-1]
-    wtab = np.ascontiguousarray(table(scenario.disturbances, stage_t))
-    t = np.arange(n_rows) * scenario.period
-    rtab = np.ascontiguousarray(table(scenario.references, t, orders=3))
-    return wtab, rtab, n_rows, h
-
-
 def default_chunk(n_plants: int) -> int:
     """Plants per call: about 20 progress updates, a whole number of plants for every thread."""
     threads = numba.get_num_threads() if HAVE_NUMBA else 1
@@ -400,13 +382,14 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
     if P.ndim != 2 or P.shape[1] != len(plant.params) or P.shape[0] < 1:
         raise ConfigError(f"params must have shape (B >= 1, {len(plant.params)}), got {P.shape}",
                           "monte_carlo.params")
-    wtab, rtab, n_rows, h = _tables(plant, scenario)
+    from smric_cli.sim.engine import choose_loop, sampled_tables  # engine imports batch's siblings
+
+    wtab, rtab, n_rows, h = sampled_tables(scenario)
     B, ny, nx, nxc = P.shape[0], len(plant.outputs), plant.n_states, len(law.states)
     res = {k: np.zeros((B, ny)) for k in ("iae", "ise", "emax", "eres", "efinal")}
     rows = np.zeros(B, dtype=np.int64)
     XF = np.zeros((B, nx))
     XCF = np.zeros((B, nxc))
-    from smric_cli.sim.engine import choose_loop
 
     which = choose_loop(plant, law, method)
     fast = codegen.loops_for(plant, law).batch if which == "specialised" else None

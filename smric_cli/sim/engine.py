@@ -94,6 +94,39 @@ class SimResponse:
 LOOPS = ("auto", "specialised", "generic", "python")
 
 
+def _stage_times(n_steps: int, h: float) -> np.ndarray:
+    """RK4 stage times, row ``3 j + s`` = ``t_j``, ``t_j + h/2``, ``t_j + h`` (plus the end time)."""
+    j = np.arange(n_steps) * h
+    out = np.empty(3 * n_steps + 1)
+    out[0:3 * n_steps:3] = j
+    out[1:3 * n_steps:3] = j + 0.5 * h
+    out[2:3 * n_steps:3] = j + h
+    out[-1] = n_steps * h
+    return out
+
+
+def sampled_tables(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, int, float]:
+    """Disturbances at every RK4 stage and references at every tick, for the sampled loops.
+
+    Returns ``(wtab, rtab, n_rows, h)``.
+    """
+    n_rows = int(round(scenario.duration / scenario.period)) + 1
+    n_steps = (n_rows - 1) * scenario.substeps
+    h = scenario.period / scenario.substeps
+    wtab = np.ascontiguousarray(table(scenario.disturbances, _stage_times(n_steps, h)))
+    rtab = np.ascontiguousarray(table(scenario.references, np.arange(n_rows) * scenario.period, orders=3))
+    return wtab, rtab, n_rows, h
+
+
+def continuous_tables(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, int]:
+    """Disturbances and references at every RK4 stage, for the continuous loops: ``(wtab, rtab, n_steps)``."""
+    n_steps = int(round(scenario.duration / scenario.step))
+    stage_t = _stage_times(n_steps, scenario.step)
+    wtab = np.ascontiguousarray(table(scenario.disturbances, stage_t))
+    rtab = np.ascontiguousarray(table(scenario.references, stage_t, orders=3))
+    return wtab, rtab, n_steps
+
+
 def choose_loop(plant: Plant, law: ControlLaw, loop: str = "auto") -> str:
     """Which implementation runs: ``specialised`` (generated, scalar cores inlined; fastest),
     ``generic`` (compiled array kernels through function pointers) or ``python``.
@@ -123,19 +156,10 @@ def simulate(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "aut
     if scenario.period <= 0:
         raise ConfigError("a logged simulation needs a controller period > 0 (0 is for benchmarks)",
                           "controller.period")
-    n_rows = int(round(scenario.duration / scenario.period)) + 1
+    wtab, rtab, n_rows, h = sampled_tables(scenario)
     n_steps = (n_rows - 1) * scenario.substeps
-    h = scenario.period / scenario.substeps
-    ny, nu, nx = len(plant.outputs), len(plant.inputs), plant.n_states
-    t_steps = np.arange(n_steps + 1) * h
-    stage_t = np.empty(3 * n_steps + 1)
-    stage_t[0:3 * n_steps:3] = t_steps[:-1]
-    stage_t[1:3 * n_steps:3] = t_steps[:-1] + 0.5 * h
-    stage_t[2:3 * n_steps:3] = t_steps[:-1] + h
-    stage_t[-1] = t_steps[-1]
-    wtab = np.ascontiguousarray(table(scenario.disturbances, stage_t))
+    nu, nx = len(plant.inputs), plant.n_states
     t = np.arange(n_rows) * scenario.period
-    rtab = np.ascontiguousarray(table(scenario.references, t, orders=3))
     X = np.zeros((n_rows, nx))
     M = np.zeros((n_rows, len(plant.measurements)))
     UC = np.zeros((n_rows, nu))
@@ -174,15 +198,7 @@ def simulate_continuous(plant: Plant, law: ControlLaw, scenario: Scenario, loop:
     """
     scenario.check(plant)
     h = scenario.step
-    n_steps = int(round(scenario.duration / h))
-    j = np.arange(n_steps) * h
-    stage_t = np.empty(3 * n_steps + 1)
-    stage_t[0:3 * n_steps:3] = j
-    stage_t[1:3 * n_steps:3] = j + 0.5 * h
-    stage_t[2:3 * n_steps:3] = j + h
-    stage_t[-1] = n_steps * h
-    wtab = np.ascontiguousarray(table(scenario.disturbances, stage_t))
-    rtab = np.ascontiguousarray(table(scenario.references, stage_t, orders=3))
+    wtab, rtab, n_steps = continuous_tables(scenario)
     z = np.zeros(plant.n_states + len(law.states))
     x0 = np.asarray(scenario.x0, dtype=np.float64)
     which = choose_loop(plant, law, loop)
