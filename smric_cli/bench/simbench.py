@@ -148,38 +148,57 @@ def time_ours(n_steps: int = N_STEPS, dt: float = DT, repeats: int = 5) -> dict[
             "final_loop": [float(v) for v in z]}
 
 
+BATCH_WORKLOADS = ("monte-carlo", "reference")
+
+
+def _batch_setup(kind: str, duration: float) -> tuple[Any, Any, Any]:
+    """Plant, law and scenario of a batch workload.
+
+    ``monte-carlo``: what ``smric sim --monte-carlo`` runs with the shipped ``configs/example.toml``
+    (ric-ismc, 1 kHz controller, 10 RK4 substeps).  ``reference``: the reference workload's
+    controller and plant with the controller sampled at every 1e-4 s RK4 step (the harder case:
+    one controller evaluation per plant-step).
+    """
+    import dataclasses
+
+    from smric_cli.config import build_run, load_config
+
+    if kind == "monte-carlo":
+        cfg, origin = load_config("example")
+        run = build_run(cfg, origin)
+        return run.plant, run.law, dataclasses.replace(run.scenario, duration=duration)
+    plant, law, sc = workload()
+    return plant, law, dataclasses.replace(sc, duration=duration, period=DT, substeps=1)
+
+
 def time_batch(n_plants: int = 10_000, duration: float = 20.0, uncertainty: float = 0.3, seed: int = 0,
-               threads: int | None = None, method: str = "auto") -> dict[str, Any]:
+               threads: int | None = None, method: str = "auto", kind: str = "monte-carlo") -> dict[str, Any]:
     """Monte Carlo batch throughput (warm-up on a tiny batch first, so compile time is excluded)."""
+    import dataclasses
+
     import numba
 
-    from plants.example import PLANT
-    from smric_cli.controllers.example import ISMC
-    from smric_cli.signals import Constant, paper_w1, paper_w2
     from smric_cli.sim.batch import perturb, simulate_batch
-    from smric_cli.sim.engine import Scenario
 
-    law = ISMC.build({"c1": 4, "c2": 4, "c3": 4, "c4": 4, "beta1": 2, "beta2": 2}, {"surface": "nominal"})
-    scenario = Scenario(duration, DT, 1, [paper_w1(), paper_w2()], [Constant(0.0), Constant(0.0)],
-                        np.array([0.5, -0.5, 0.0, 0.0]), PLANT.param_vector())
-    params = perturb(PLANT, n_plants, uncertainty, seed)
+    plant, law, scenario = _batch_setup(kind, duration)
+    params = perturb(plant, n_plants, uncertainty, seed)
     before = numba.get_num_threads()
     try:
         if threads is not None:
             numba.set_num_threads(threads)
-        warm = Scenario(10 * DT, DT, 1, scenario.disturbances, scenario.references, scenario.x0,
-                        scenario.params)
-        simulate_batch(PLANT, law, warm, params[:2], onset=4.0, method=method)
+        warm = dataclasses.replace(scenario, duration=10 * scenario.period)
+        simulate_batch(plant, law, warm, params[:2], onset=4.0, method=method)
         t0 = time.perf_counter()
-        res = simulate_batch(PLANT, law, scenario, params, onset=4.0, method=method)
+        res = simulate_batch(plant, law, scenario, params, onset=4.0, method=method)
         elapsed = time.perf_counter() - t0
         used = numba.get_num_threads()
     finally:
         numba.set_num_threads(before)
-    steps = n_plants * (res.n_rows - 1)
+    steps = n_plants * (res.n_rows - 1) * scenario.substeps  # RK4 plant-steps
     t1 = time.perf_counter()
     res.to_table()
-    return {"n_plants": n_plants, "duration": duration, "uncertainty": uncertainty, "threads": used,
+    return {"workload": kind, "controller": law.name, "period": scenario.period, "substeps": scenario.substeps,
+            "n_plants": n_plants, "duration": duration, "uncertainty": uncertainty, "threads": used,
             "method": res.method, "elapsed_s": elapsed, "plant_steps_per_s": steps / elapsed,
             "plant_steps_per_s_per_core": steps / elapsed / used, "table_s": time.perf_counter() - t1,
             "finite_fraction": float(np.mean(res.finite))}
@@ -231,11 +250,13 @@ def run(n_steps: int = N_STEPS, repeats: int = 5, reference: Path | None = None,
     if n_steps == N_STEPS:
         result["max_diff_vs_readme"] = float(np.max(np.abs(np.array(ours["final"]) - REFERENCE_FINAL_RK4)))
     if batch > 0:
-        say(f"Monte Carlo batch of {batch} plants over {batch_duration} s ...")
-        result["batch"] = time_batch(batch, batch_duration)
-        if single_thread and result["threads"] > 1:
-            say("... and with 1 thread")
-            result["batch_1_thread"] = time_batch(batch, batch_duration, threads=1)
+        for kind in BATCH_WORKLOADS:
+            key = "batch" if kind == "monte-carlo" else "batch_reference"
+            say(f"batch ({kind}) of {batch} plants over {batch_duration} s ...")
+            result[key] = time_batch(batch, batch_duration, kind=kind)
+            if single_thread and result["threads"] > 1:
+                say("... and with 1 thread")
+                result[f"{key}_1_thread"] = time_batch(batch, batch_duration, threads=1, kind=kind)
     if whole_sim:
         say("timing smric sim (two runs) ...")
         result["whole_sim"] = time_whole_sim()
@@ -259,12 +280,13 @@ def format_lines(r: dict[str, Any]) -> list[str]:
                      f"({'OK' if r['max_diff_vs_c'] <= 1e-6 else 'MISMATCH'}, tolerance 1e-6)")
     if "max_diff_vs_readme" in r:
         lines.append(f"final state vs README: max |diff| = {r['max_diff_vs_readme']:.3g}")
-    for key in ("batch", "batch_1_thread"):
+    for key in ("batch", "batch_1_thread", "batch_reference", "batch_reference_1_thread"):
         if key in r:
             b = r[key]
-            lines.append(f"batch ({b['n_plants']} plants, {b['duration']:g} s, {b['threads']} thread(s), "
-                         f"{b['method']}): {b['plant_steps_per_s'] / 1e6:.3g} M plant-steps/s, "
-                         f"{b['plant_steps_per_s_per_core'] / 1e6:.3g} M/s per core")
+            lines.append(f"batch {b['workload']} ({b['controller']}, controller every {b['period']:g} s, "
+                         f"{b['substeps']} RK4 substeps; {b['n_plants']} plants, {b['duration']:g} s, "
+                         f"{b['threads']} thread(s), {b['method']}): {b['plant_steps_per_s'] / 1e6:.3g} M "
+                         f"RK4 plant-steps/s, {b['plant_steps_per_s_per_core'] / 1e6:.3g} M/s per core")
     w = r.get("whole_sim")
     if w is not None:
         lines.append(f"whole smric sim: skipped ({w['skipped']})" if "skipped" in w
