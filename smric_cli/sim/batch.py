@@ -36,7 +36,7 @@ from plants.base import Plant
 from plants.kernels import CTRL_DERIV, CTRL_INIT, CTRL_OUTPUT, HAVE_NUMBA, MEASURE, RHS, inline
 from smric_cli.controllers.base import ControlLaw
 from smric_cli.errors import ConfigError
-from smric_cli.sim import codegen
+from smric_cli.sim import codegen, loops
 
 if TYPE_CHECKING:  # pragma: no cover
     import pyarrow as pa
@@ -63,81 +63,19 @@ else:  # pragma: no cover - numba absent or SMRIC_NO_JIT=1
         return f
 
 
-def _finite_py(v: np.ndarray) -> bool:
-    for i in range(v.size):
-        if not math.isfinite(v[i]):
-            return False
-    return True
-
-
-_finite = inline(_finite_py)
-
-
-def _one_plant_py(rhs, measure, c_init, c_out, c_deriv, x0, p, g, n_xc, n_diag, n_meas, wtab, rtab,
-                  substeps, h, period, needs_ydot, u_lo, u_hi, out_idx, onset, resid_from,
-                  iae, ise, emax, eres, efin, xf, xcf):  # type: ignore[no-untyped-def]
-    """One plant's sampled loop (the body of ``loops._sampled``) with online metrics.
-
-    Writes the metric rows ``iae .. efin`` (length ``ny``) and the final states ``xf``, ``xcf``;
-    returns the number of ticks computed.
-    """
+def _metrics_py(X, rtab, done, out_idx, period, onset, resid_from, iae, ise, emax, eres, efin):  # type: ignore[no-untyped-def]
+    """Metrics of the first ``done`` logged rows (the definitions of the module docstring)."""
     n_rows = rtab.shape[0]
-    nx = x0.size
-    nu = u_lo.size
-    ny = out_idx.size
-    tc = h * substeps  # the controller's clock, exactly as in loops._sampled
-    # Private copies of everything the kernels read: views of shared arrays (rows of wtab, P) would
-    # bump one shared NRT refcount per kernel call, which threads then fight over.
-    x = x0.copy()
-    p = p.copy()
-    g = g.copy()
-    nw = wtab.shape[1]
-    w1 = np.zeros(nw)
-    w2 = np.zeros(nw)
-    w3 = np.zeros(nw)
-    ref = np.zeros(rtab.shape[1])
-    xc = np.zeros(n_xc)
-    dxc = np.zeros(n_xc)
-    m = np.zeros(n_meas)
-    u = np.zeros(nu)
-    ucmd = np.zeros(nu)
-    diag = np.zeros(n_diag)
-    dx = np.zeros(nx)
-    k1 = np.zeros(nx)
-    k2 = np.zeros(nx)
-    k3 = np.zeros(nx)
-    k4 = np.zeros(nx)
-    xs = np.zeros(nx)
-    for i in range(ny):
+    for i in range(out_idx.size):
         iae[i] = 0.0
         ise[i] = 0.0
         emax[i] = 0.0
         eres[i] = 0.0
         efin[i] = math.nan
-    h2 = 0.5 * h
-    h6 = h / 6.0
-    done = n_rows
-    for k in range(n_rows):
-        t = k * tc
-        j0 = k * substeps
-        for i in range(ref.size):
-            ref[i] = rtab[k, i]
-        if needs_ydot:
-            for i in range(nw):
-                w1[i] = wtab[3 * j0, i]
-            rhs(t, x, u, w1, p, dx)
-        measure(t, x, dx, p, m)
-        if k == 0:
-            c_init(m, ref, g, xc)
-        c_out(t, m, ref, xc, g, ucmd, diag)
-        if not _finite(ucmd):  # simulate() drops this row
-            done = k
-            break
-        # Metrics of row k; t_log is the log's time column (arange * period).
-        t_log = k * period
-        for i in range(ny):
-            e = abs(x[out_idx[i]] - ref[i])
+        for k in range(done):
+            e = abs(X[k, out_idx[i]] - rtab[k, i])
             efin[i] = e
+            t_log = k * period
             if t_log >= onset:
                 if k < n_rows - 1:
                     iae[i] += e * period
@@ -146,62 +84,44 @@ def _one_plant_py(rhs, measure, c_init, c_out, c_deriv, x0, p, g, n_xc, n_diag, 
                     emax[i] = e
             if t_log >= resid_from and e > eres[i]:
                 eres[i] = e
-        for i in range(nu):
-            u[i] = min(max(ucmd[i], u_lo[i]), u_hi[i])
-        if k == n_rows - 1:
-            break
-        c_deriv(t, m, ref, xc, g, dxc)
-        for i in range(n_xc):
-            xc[i] += tc * dxc[i]
-        for s in range(substeps):
-            j = j0 + s
-            ts = j * h
-            for i in range(nw):
-                w1[i] = wtab[3 * j, i]
-                w2[i] = wtab[3 * j + 1, i]
-                w3[i] = wtab[3 * j + 2, i]
-            rhs(ts, x, u, w1, p, k1)
-            for i in range(nx):
-                xs[i] = x[i] + h2 * k1[i]
-            rhs(ts + h2, xs, u, w2, p, k2)
-            for i in range(nx):
-                xs[i] = x[i] + h2 * k2[i]
-            rhs(ts + h2, xs, u, w2, p, k3)
-            for i in range(nx):
-                xs[i] = x[i] + h * k3[i]
-            rhs(ts + h, xs, u, w3, p, k4)
-            for i in range(nx):
-                x[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        if not _finite(x):
-            done = k + 1
-            break
-    for i in range(nx):
-        xf[i] = x[i]
-    for i in range(n_xc):
-        xcf[i] = xc[i]
-    return done
 
 
-_one_plant = inline(_one_plant_py)
+_metrics = inline(_metrics_py)
 
 
 def _batch(rhs, measure, c_init, c_out, c_deriv, x0, P, g, n_xc, n_diag, n_meas, wtab, rtab,
            substeps, h, period, needs_ydot, u_lo, u_hi, out_idx, onset, resid_from,
            IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF):  # type: ignore[no-untyped-def]
-    """All plants of ``P`` (one row each); plants are independent, so ``prange`` is safe."""
+    """All plants of ``P`` (one row each) through the generic sampled loop; plants are independent,
+    so ``prange`` is safe.  Each plant logs into scratch arrays of its own, then reduces them."""
+    n_rows = rtab.shape[0]
+    nx = x0.size
+    nu = u_lo.size
     for b in prange(P.shape[0]):
-        ROWS[b] = _one_plant(rhs, measure, c_init, c_out, c_deriv, x0, P[b], g, n_xc, n_diag, n_meas,
-                             wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi, out_idx, onset,
-                             resid_from, IAE[b], ISE[b], EMAX[b], ERES[b], EFIN[b], XF[b], XCF[b])
+        X = np.zeros((n_rows, nx))
+        XC = np.zeros((n_rows, n_xc))
+        M = np.zeros((n_rows, n_meas))
+        UC = np.zeros((n_rows, nu))
+        U = np.zeros((n_rows, nu))
+        D = np.zeros((n_rows, n_diag))
+        p = P[b].copy()  # private: a shared row view's refcount would be contended across threads
+        done = _sampled(rhs, measure, c_init, c_out, c_deriv, x0, p, g, n_xc, n_diag, wtab, rtab, substeps,
+                        h, needs_ydot, u_lo, u_hi, X, M, UC, U, D, XC)
+        ROWS[b] = done
+        _metrics(X, rtab, done, out_idx, period, onset, resid_from, IAE[b], ISE[b], EMAX[b], ERES[b], EFIN[b])
+        last = max(done - 1, 0)
+        for i in range(nx):
+            XF[b, i] = X[last, i]
+        for i in range(n_xc):
+            XCF[b, i] = XC[last, i]
 
 
+_sampled = loops.sampled_loop
 #: The compiled batch loop (numba, parallel); it only accepts compiled kernels.
 batch_loop = _compile_batch(_batch)
-# The same loop in plain Python, for any callables: one environment in which prange is range and
-# the helpers are the Python functions (the module's names are numba dispatchers).
-_py_env = dict(globals(), prange=range, _finite=_finite_py)
-_py_env["_one_plant"] = types.FunctionType(_one_plant_py.__code__, _py_env, "_one_plant")
-batch_loop_py = types.FunctionType(_batch.__code__, _py_env, "_batch")
+# The same loop in plain Python, for any callables (the module's names are numba dispatchers).
+batch_loop_py = types.FunctionType(_batch.__code__, dict(globals(), prange=range, _metrics=_metrics_py,
+                                                         _sampled=loops.sampled_loop_py), "_batch")
 
 
 @dataclass

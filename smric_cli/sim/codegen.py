@@ -34,7 +34,7 @@ from plants.base import Plant, PlantCore
 from plants.kernels import HAVE_NUMBA
 from smric_cli.controllers.base import ControlLaw, LawCore
 
-VERSION = 2  # bump when the template changes
+VERSION = 3  # bump when the template changes
 
 
 @dataclass(frozen=True)
@@ -111,6 +111,40 @@ def render(plant: Plant, law: ControlLaw, sizes: Sizes) -> str:
         ]
         return "\n".join(indent + ln for ln in lines)
 
+    def ticks(before_check: str, after_check: str, after_clip: str) -> str:
+        """The sampled tick loop shared by ``sampled`` and ``one_plant``; hooks add logging or metrics."""
+        return f"""    done = n_rows
+    for k in range(n_rows):
+        t = k * tc
+        j0 = k * substeps
+        dx = RHS(t, x, u, {row_w('3 * j0')}, p) if needs_ydot else {zx}
+        m = MEASURE(t, x, dx, p)
+        ref = {ref_k}
+        if k == 0:
+            xc = C_INIT(m, ref, g)
+        ucmd, diag = C_OUT(t, m, ref, xc, g)
+{before_check}
+        if not ({fin("ucmd", s.nu)}):
+            done = k
+            break
+{after_check}
+        u = {clip}
+{after_clip}
+        if k == n_rows - 1:
+            break
+        dxc = C_DERIV(t, m, ref, xc, g)
+        xc = {step_xc}
+{substeps("        ")}
+        if not ({fin("x", s.nx)}):
+            done = k + 1
+            break"""
+
+    log_rows = "\n".join(f"""        for i in range({n}):
+            {arr}[k, i] = {v}[i]""" for arr, v, n in (("X", "x", s.nx), ("M", "m", s.nm), ("XC", "xc", s.nxc),
+                                                     ("UC", "ucmd", s.nu), ("D", "diag", s.nd)))
+    log_u = f"""        for i in range({s.nu}):
+            U[k, i] = u[i]"""
+
     def stage(name: str, t: str, xs: str, xcs: str, row: str) -> str:
         return "\n".join([
             f"        sx = {xs}",
@@ -127,7 +161,7 @@ def render(plant: Plant, law: ControlLaw, sizes: Sizes) -> str:
     k1x, k1c = zaxpy("h2", "k1")
     k2x, k2c = zaxpy("h2", "k2")
     k3x, k3c = zaxpy("h", "k3")
-    metrics = "\n".join(
+    metrics = "        t_log = k * period\n" + "\n".join(
         f"""        e = abs(x[{yidx[i]}] - ref[{i}])
         EFIN[b, {i}] = e
         if t_log >= onset:
@@ -160,38 +194,8 @@ def sampled(x0, p, g, wtab, rtab, substeps, h, needs_ydot, u_lo, u_hi, X, M, UC,
     x = {x0}
     u = {zu}
     xc = {zxc}
-    for k in range(n_rows):
-        t = k * tc
-        j0 = k * substeps
-        dx = RHS(t, x, u, {row_w('3 * j0')}, p) if needs_ydot else {zx}
-        m = MEASURE(t, x, dx, p)
-        ref = {ref_k}
-        if k == 0:
-            xc = C_INIT(m, ref, g)
-        ucmd, diag = C_OUT(t, m, ref, xc, g)
-        for i in range({s.nx}):
-            X[k, i] = x[i]
-        for i in range({s.nm}):
-            M[k, i] = m[i]
-        for i in range({s.nxc}):
-            XC[k, i] = xc[i]
-        for i in range({s.nu}):
-            UC[k, i] = ucmd[i]
-        for i in range({s.nd}):
-            D[k, i] = diag[i]
-        if not ({fin("ucmd", s.nu)}):
-            return k
-        u = {clip}
-        for i in range({s.nu}):
-            U[k, i] = u[i]
-        if k == n_rows - 1:
-            break
-        dxc = C_DERIV(t, m, ref, xc, g)
-        xc = {step_xc}
-{substeps("        ")}
-        if not ({fin("x", s.nx)}):
-            return k + 1
-    return n_rows
+{ticks(log_rows, "", log_u)}
+    return done
 
 
 @_jit
@@ -239,30 +243,7 @@ def one_plant(b, x0, p, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_
         EMAX[b, i] = 0.0
         ERES[b, i] = 0.0
         EFIN[b, i] = math.nan
-    done = n_rows
-    for k in range(n_rows):
-        t = k * tc
-        j0 = k * substeps
-        dx = RHS(t, x, u, {row_w('3 * j0')}, p) if needs_ydot else {zx}
-        m = MEASURE(t, x, dx, p)
-        ref = {ref_k}
-        if k == 0:
-            xc = C_INIT(m, ref, g)
-        ucmd, diag = C_OUT(t, m, ref, xc, g)
-        if not ({fin("ucmd", s.nu)}):
-            done = k
-            break
-        t_log = k * period
-{metrics}
-        u = {clip}
-        if k == n_rows - 1:
-            break
-        dxc = C_DERIV(t, m, ref, xc, g)
-        xc = {step_xc}
-{substeps("        ")}
-        if not ({fin("x", s.nx)}):
-            done = k + 1
-            break
+{ticks("", metrics, "")}
     ROWS[b] = done
     for i in range({s.nx}):
         XF[b, i] = x[i]
