@@ -52,7 +52,11 @@ def kernel(signature: Any) -> Callable[[F], F]:
     def wrap(fn: F) -> F:
         if not HAVE_NUMBA:
             return fn
-        return numba.njit(signature, cache=True)(fn)  # type: ignore[no-any-return]
+        # Compiled lazily (on first call, or when a generic loop takes it as a function of this
+        # signature): importing a plant then costs nothing for the kernels the run never uses.
+        disp = numba.njit(cache=True)(fn)
+        disp.smric_signature = signature
+        return disp  # type: ignore[no-any-return]
 
     return wrap
 

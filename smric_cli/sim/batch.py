@@ -25,6 +25,7 @@ several times faster; ``simulate_batch`` picks it automatically.
 
 from __future__ import annotations
 
+import functools
 import math
 import types
 from dataclasses import dataclass
@@ -55,12 +56,8 @@ if HAVE_NUMBA:
                          _a, _m, _a, nt.int64, nt.int64, nt.int64, _m, _m, nt.int64, nt.float64,
                          nt.float64, nt.boolean, _a, _a, nt.int64[::1], nt.float64, nt.float64,
                          _m, _m, _m, _m, _m, nt.int64[::1], _m, _m)
-    _compile_batch = numba.njit(_BATCH_SIG, cache=True, parallel=True)
 else:  # pragma: no cover - numba absent or SMRIC_NO_JIT=1
     prange = range
-
-    def _compile_batch(f):  # type: ignore[no-untyped-def]
-        return f
 
 
 def _metrics_py(X, rtab, done, out_idx, period, onset, resid_from, iae, ise, emax, eres, efin):  # type: ignore[no-untyped-def]
@@ -116,9 +113,15 @@ def _batch(rhs, measure, c_init, c_out, c_deriv, x0, P, g, n_xc, n_diag, n_meas,
             XCF[b, i] = XC[last, i]
 
 
-_sampled = loops.sampled_loop
-#: The compiled batch loop (numba, parallel); it only accepts compiled kernels.
-batch_loop = _compile_batch(_batch)
+@functools.cache
+def compiled_batch_loop() -> Callable[..., None]:
+    """The compiled generic batch loop (parallel), built on first use (few runs need it)."""
+    if not HAVE_NUMBA:
+        return batch_loop_py
+    globals()["_sampled"] = loops.sampled_loop  # the global the loop calls, bound before compiling
+    return numba.njit(_BATCH_SIG, cache=True, parallel=True)(_batch)  # type: ignore[no-any-return]
+
+
 # The same loop in plain Python, for any callables (the module's names are numba dispatchers).
 batch_loop_py = types.FunctionType(_batch.__code__, dict(globals(), prange=range, _metrics=_metrics_py,
                                                          _sampled=loops.sampled_loop_py), "_batch")
@@ -329,7 +332,7 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
                 fast(x0, P[s], g, wtab, rtab, scenario.substeps, h, float(scenario.period), law.needs_ydot,
                      lo, hi, float(onset), float(residual_from), *outs)
             else:
-                loop = batch_loop if which == "generic" else batch_loop_py
+                loop = compiled_batch_loop() if which == "generic" else batch_loop_py
                 loop(plant.rhs, plant.measure, law.init, law.output, law.deriv, x0, P[s], g, nxc,
                      len(law.diagnostics), len(plant.measurements), wtab, rtab, scenario.substeps, h,
                      float(scenario.period), law.needs_ydot, lo, hi, out_idx, float(onset),

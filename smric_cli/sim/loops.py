@@ -37,13 +37,6 @@ if HAVE_NUMBA:
     _CONT_SIG = nt.int64(_fn(RHS), _fn(MEASURE), _fn(CTRL_INIT), _fn(CTRL_OUTPUT), _fn(CTRL_DERIV),
                          _a, _a, _a, nt.int64, nt.int64, _m, _m, nt.int64, nt.float64, nt.int64,
                          nt.int64, nt.boolean, _a)
-    _compile_sampled = numba.njit(_SAMPLED_SIG, cache=True)
-    _compile_cont = numba.njit(_CONT_SIG, cache=True)
-else:  # pragma: no cover
-    def _compile_sampled(f):  # type: ignore[no-untyped-def]
-        return f
-
-    _compile_cont = _compile_sampled
 
 
 def _finite_py(v: np.ndarray) -> bool:
@@ -200,9 +193,20 @@ def _python_variant(fn: types.FunctionType) -> types.FunctionType:
     return types.FunctionType(fn.__code__, env, fn.__name__)
 
 
-#: Compiled loops (numba); they only accept compiled kernels.
-sampled_loop = _compile_sampled(_sampled)
-continuous_loop = _compile_cont(_continuous)
+def __getattr__(name: str) -> object:
+    """``sampled_loop`` and ``continuous_loop``: the compiled loops, built on first use.
+
+    Only kernels without scalar cores take these loops, so most runs never pay for loading them.
+    """
+    sources = {"sampled_loop": (_sampled, "_SAMPLED_SIG"), "continuous_loop": (_continuous, "_CONT_SIG")}
+    if name not in sources:
+        raise AttributeError(name)
+    fn, sig = sources[name]
+    compiled = numba.njit(globals()[sig], cache=True)(fn) if HAVE_NUMBA else _python_variant(fn)
+    globals()[name] = compiled
+    return compiled
+
+
 #: The same loops in Python, for any callables.
 sampled_loop_py = _python_variant(_sampled)
 continuous_loop_py = _python_variant(_continuous)
