@@ -149,3 +149,14 @@ def test_monte_carlo_writes_one_row_per_plant(tmp_path: Path) -> None:
     code, out = run("sim", "--monte-carlo", "4", "--uncertainty", "1.5", "--duration", "0.1",
                     "--out", str(tmp_path / "c"), "--no-report")
     assert code == 2 and "monte_carlo.uncertainty" in out
+
+
+def test_help_lists_every_command_with_its_summary() -> None:
+    from smric_cli.cli.main import COMMANDS, SUMMARIES
+
+    assert set(SUMMARIES) == set(COMMANDS)
+    code, out = run("--help")
+    assert code == 0 and all(name in out for name in COMMANDS)
+    for name in COMMANDS:  # every registered command really loads
+        code, out = run(name, "--help")
+        assert code == 0, (name, out)

@@ -19,6 +19,14 @@ COMMANDS = {
     "plugins": "smric_cli.cli.plugins:plugins",
     "bench": "smric_cli.cli.bench:bench",
 }
+#: One line each for ``smric --help``, so listing the commands imports none of them.
+SUMMARIES = {
+    "sim": "Simulate; write one Parquet run log per controller and a report.",
+    "report": "Metrics, plots and HTML/Markdown reports from run logs.",
+    "check": "Check the Lyapunov conditions (44), (45) of Theorem 1 for a config.",
+    "plugins": "List plants, controllers and transports with their origin.",
+    "bench": "Benchmarks of smric against compiled reference code.",
+}
 
 
 class LazyGroup(click.Group):
@@ -33,6 +41,10 @@ class LazyGroup(click.Group):
             return None
         module, attr = target.split(":")
         return getattr(importlib.import_module(module), attr)  # type: ignore[no-any-return]
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        with formatter.section("Commands"):
+            formatter.write_dl([(name, SUMMARIES[name]) for name in self.list_commands(ctx)])
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
