@@ -9,7 +9,7 @@ from typing import Any
 import click
 
 from smric_cli.cli.options import config_options, gain_overrides, resolve_config
-from smric_cli.config import Run, build_run
+from smric_cli.config import Run, apply_overrides, build_run
 from smric_cli.errors import ConfigError, SimulationError
 from smric_cli.logs.parquet import write_run
 from smric_cli.sim.engine import simulate
@@ -48,8 +48,6 @@ def sim(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], plant
     cli_sets = [f"sim.duration={duration}" if duration is not None else "",
                 f"controller.period={period}" if period is not None else "",
                 f"sim.substeps={substeps}" if substeps is not None else ""]
-    from smric_cli.config import apply_overrides
-
     cfg = apply_overrides(cfg, [s for s in cli_sets if s])
     names = [c.strip() for c in compare.split(",") if c.strip()] if compare else \
         [controller or cfg.get("controller", {}).get("name", "")]
