@@ -15,6 +15,7 @@ jumps).  Random signals are seeded and bounded, so runs are reproducible.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -23,12 +24,12 @@ import numpy as np
 from smric_cli.errors import ConfigError
 
 
-class Signal:
+class Signal(ABC):
     """A scalar function of time with its derivatives."""
 
+    @abstractmethod
     def __call__(self, t: np.ndarray, order: int = 0) -> np.ndarray:
         """Value (``order=0``) or ``order``-th derivative at the times ``t``."""
-        raise NotImplementedError
 
 
 @dataclass(frozen=True)

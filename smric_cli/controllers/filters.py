@@ -79,7 +79,7 @@ class StaticGain:
         return bool(np.all(self.matrix == np.diag(np.diag(self.matrix))))
 
     def reset(self) -> None:
-        pass
+        """A static gain has no state."""
 
     def step(self, sigma: Array, dt: float) -> Array:
         return self.matrix @ np.asarray(sigma, dtype=np.float64)
