@@ -143,3 +143,13 @@ def test_to_table_has_one_row_per_plant() -> None:
                 "x1_final", "int_e2_final"):
         assert col in tab.column_names
     np.testing.assert_array_equal(tab.column("a1").to_numpy(), P[:, 0])
+
+
+def test_stopped_plants_have_no_final_state_on_any_path() -> None:
+    P = np.vstack([PLANT.param_vector(), PLANT.param_vector({"b1": 1e6, "b2": 1e6})])
+    sc = scenario(duration=0.3)
+    for method in ("generic", "specialised"):
+        res = simulate_batch(PLANT, RIC_MEASURED, sc, P, onset=0.1, method=method)
+        assert res.finite.tolist() == [True, False], method
+        assert np.isfinite(res.x_final[0]).all() and np.isnan(res.x_final[1]).all(), method
+        assert np.isnan(res.xc_final[1]).all(), method

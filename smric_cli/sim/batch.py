@@ -106,11 +106,10 @@ def _batch(rhs, measure, c_init, c_out, c_deriv, x0, P, g, n_xc, n_diag, n_meas,
                         h, needs_ydot, u_lo, u_hi, X, M, UC, U, D, XC)
         ROWS[b] = done
         _metrics(X, rtab, done, out_idx, period, onset, resid_from, IAE[b], ISE[b], EMAX[b], ERES[b], EFIN[b])
-        last = max(done - 1, 0)
-        for i in range(nx):
-            XF[b, i] = X[last, i]
+        for i in range(nx):  # a stopped plant has no final state
+            XF[b, i] = X[n_rows - 1, i] if done == n_rows else math.nan
         for i in range(n_xc):
-            XCF[b, i] = XC[last, i]
+            XCF[b, i] = XC[n_rows - 1, i] if done == n_rows else math.nan
 
 
 @functools.cache
@@ -148,7 +147,7 @@ class BatchResult:
     finite
         True where the run stayed finite to the end.
     x_final, xc_final
-        Final plant and controller states (non-finite where the run diverged).
+        Final plant and controller states (NaN where the run stopped early).
     states, controller_states
         Names of the ``x_final`` and ``xc_final`` columns.
     n_rows, onset, residual_from

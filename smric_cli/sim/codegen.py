@@ -34,7 +34,7 @@ from plants.base import Plant, PlantCore
 from plants.kernels import HAVE_NUMBA
 from smric_cli.controllers.base import ControlLaw, LawCore
 
-VERSION = 3  # bump when the template changes
+VERSION = 4  # bump when the template changes
 
 
 @dataclass(frozen=True)
@@ -245,6 +245,9 @@ def one_plant(b, x0, p, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_
         EFIN[b, i] = math.nan
 {ticks("", metrics, "")}
     ROWS[b] = done
+    if done < n_rows:  # stopped: no final state (as the generic batch reports it)
+        x = {_tup("math.nan", s.nx)}
+        xc = {_tup("math.nan", s.nxc)}
     for i in range({s.nx}):
         XF[b, i] = x[i]
     for i in range({s.nxc}):
