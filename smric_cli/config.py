@@ -16,7 +16,6 @@ Layout of a run config (see ``configs/example.toml``)::
 from __future__ import annotations
 
 import copy
-import math
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -31,6 +30,7 @@ from smric_cli.controllers.base import ControlLaw, ControllerSpec
 from smric_cli.errors import ConfigError, UnknownNameError
 from smric_cli.signals import parse_signal
 from smric_cli.sim.engine import Scenario
+from smric_cli.validate import number
 
 _SECTIONS: dict[str, set[str] | None] = {
     "seed": None, "plant": {"name", "x0", "params"}, "controller": {"name", "period"},
@@ -119,16 +119,6 @@ class Run:
     config: dict[str, Any]
 
 
-def _number(value: Any, where: str, positive: bool = False, integer: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"expected a finite number, got {value!r}", where)
-    if positive and value <= 0:
-        raise ConfigError(f"must be > 0, got {value}", where)
-    if integer and int(value) != value:
-        raise ConfigError(f"must be an integer, got {value}", where)
-    return float(value)
-
-
 def load_plant(name: str) -> Plant:
     plant = registry.load("plants", name)
     if not isinstance(plant, Plant):
@@ -165,15 +155,15 @@ def build_run(cfg: dict[str, Any], origin: str, controller: str | None = None) -
         raise ConfigError(f"unknown parameter {exc.args[0]!r}; known: {', '.join(plant.params)}",
                           f"{origin}:plant.params") from None
     for pname, value in zip(plant.params, params):
-        _number(value, f"{origin}:plant.params.{pname}")
+        number(value, f"{origin}:plant.params.{pname}")
     x0 = pcfg.get("x0", list(plant.x0))
     if not isinstance(x0, list) or len(x0) != plant.n_states:
         raise ConfigError(f"needs a list of {plant.n_states} numbers {plant.states}", f"{origin}:plant.x0")
-    x0a = np.array([_number(v, f"{origin}:plant.x0") for v in x0])
+    x0a = np.array([number(v, f"{origin}:plant.x0") for v in x0])
     sim = cfg.get("sim", {})
-    period = _number(cfg.get("controller", {}).get("period", 1e-3), f"{origin}:controller.period", positive=True)
-    duration = _number(sim.get("duration", 20.0), f"{origin}:sim.duration", positive=True)
-    substeps = int(_number(sim.get("substeps", 10), f"{origin}:sim.substeps", positive=True, integer=True))
+    period = number(cfg.get("controller", {}).get("period", 1e-3), f"{origin}:controller.period", positive=True)
+    duration = number(sim.get("duration", 20.0), f"{origin}:sim.duration", positive=True)
+    substeps = int(number(sim.get("substeps", 10), f"{origin}:sim.substeps", positive=True, integer=True))
     dist_cfg = cfg.get("disturbance", {})
     ref_cfg = cfg.get("reference", {})
     for table, names, section in ((dist_cfg, plant.disturbances, "disturbance"), (ref_cfg, plant.outputs, "reference")):
@@ -183,7 +173,7 @@ def build_run(cfg: dict[str, Any], origin: str, controller: str | None = None) -
                               f"{origin}:{section}")
     dist = [parse_signal(dist_cfg.get(n, 0.0), f"{origin}:disturbance.{n}", n) for n in plant.disturbances]
     refs = [parse_signal(ref_cfg.get(n, 0.0), f"{origin}:reference.{n}", n) for n in plant.outputs]
-    report = {k: _number(v, f"{origin}:report.{k}") for k, v in cfg.get("report", {}).items()}
+    report = {k: number(v, f"{origin}:report.{k}") for k, v in cfg.get("report", {}).items()}
     scenario = Scenario(duration=duration, period=period, substeps=substeps, disturbances=dist,
                         references=refs, x0=x0a, params=params)
     resolved = copy.deepcopy(cfg)

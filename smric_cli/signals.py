@@ -22,6 +22,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from smric_cli.errors import ConfigError
+from smric_cli.validate import number
 
 
 class Signal(ABC):
@@ -190,7 +191,7 @@ def parse_signal(spec: Any, where: str, channel: str = "") -> Signal:
     if isinstance(spec, bool):
         raise ConfigError(f"expected a number, preset name or table, got {spec!r}", where)
     if isinstance(spec, (int, float)):
-        return Constant(_number(spec, where))
+        return Constant(number(spec, where))
     if isinstance(spec, str):
         name = f"paper-{channel}" if spec == "paper" else spec
         if name not in _PRESETS:
@@ -210,7 +211,7 @@ def parse_signal(spec: Any, where: str, channel: str = "") -> Signal:
         return parse_signal(terms, f"{where}.terms", channel)
     if kind == "piecewise":
         _only(spec, {"type", "breaks", "pieces"}, where)
-        breaks = [_number(b, f"{where}.breaks") for b in spec.get("breaks", [])]
+        breaks = [number(b, f"{where}.breaks") for b in spec.get("breaks", [])]
         pieces = spec.get("pieces", [])
         if not isinstance(pieces, list) or len(pieces) != len(breaks) + 1 or breaks != sorted(breaks):
             raise ConfigError("piecewise needs increasing 'breaks' and one more 'pieces' than breaks", where)
@@ -224,7 +225,7 @@ def parse_signal(spec: Any, where: str, channel: str = "") -> Signal:
     missing = [k for k in required if k not in spec]
     if missing:
         raise ConfigError(f"{kind} signal needs {', '.join(missing)}", where)
-    args = {k: (int(spec[k]) if k == "seed" else _number(spec[k], f"{where}.{k}"))
+    args = {k: (int(spec[k]) if k == "seed" else number(spec[k], f"{where}.{k}"))
             for k in (*required, *optional) if k in spec}
     if kind == "sine":
         if "omega" in args and "frequency" in args:
@@ -234,12 +235,6 @@ def parse_signal(spec: Any, where: str, channel: str = "") -> Signal:
         if positive in args and args[positive] <= 0:
             raise ConfigError(f"{positive} must be > 0, got {args[positive]}", f"{where}.{positive}")
     return cls(**args)
-
-
-def _number(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"expected a finite number, got {value!r}", where)
-    return float(value)
 
 
 def _only(spec: dict[str, Any], allowed: set[str], where: str) -> None:

@@ -9,6 +9,7 @@ import pytest
 
 from plants.example import PLANT
 from plants.kernels import is_compiled
+from smric_cli.errors import ConfigError
 from smric_cli.controllers.example import ISMC, RIC_ISMC
 from smric_cli.signals import Constant, Sine, paper_w1, paper_w2
 from smric_cli.sim.batch import perturb, simulate_batch
@@ -95,7 +96,7 @@ def test_python_fallback_matches_compiled() -> None:
     assert slow.method == "python" and not slow.compiled
     for name in ("iae", "ise", "emax", "eres", "efinal", "x_final", "xc_final"):
         np.testing.assert_allclose(getattr(slow, name), getattr(fast, name), rtol=0, atol=1e-12, err_msg=name)
-    with pytest.raises(Exception):
+    with pytest.raises(ConfigError, match="no compiled scalar cores"):
         simulate_batch(plant, law, sc, P, onset=0.0, method="specialised")
 
 
@@ -130,7 +131,7 @@ def test_perturb_seeded_and_bounded() -> None:
     only = perturb(PLANT, 50, 0.3, seed=7, names=["a1", "b2"], nominal_first=False)
     changed = np.any(only != nominal, axis=0)
     assert [n for n, c in zip(PLANT.params, changed) if c] == ["a1", "b2"]
-    with pytest.raises(Exception):
+    with pytest.raises(ConfigError, match="nope"):
         perturb(PLANT, 5, 0.3, names=["nope"])
 
 

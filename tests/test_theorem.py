@@ -72,7 +72,7 @@ def test_lyapunov_bound_catches_a_misplaced_gain() -> None:
     n, k2, beta = 2, 0.6, 2.0
     a_n, surf = np.eye(n), SlidingSurface.integral([1.0, 1.0], [1.0, 1.0])
     sigma = np.array([1.0, -0.5])
-    e = ed = s = np.zeros(n)
+    e = s = np.zeros(n)
     sigma = surf.sigma(s, e, sigma)  # e' = sigma
     eta2 = beta * math.sqrt(n)
     good = control_terms(sigma, e, sigma, np.zeros(n), np.zeros(n), a_n=a_n, surface=surf, eta2=eta2, k2=k2)

@@ -24,7 +24,6 @@ Exit status: 0 when every condition holds, 1 when one fails, 2 for a bad config.
 from __future__ import annotations
 
 import importlib.resources
-import math
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -33,6 +32,7 @@ import click
 
 from smric_cli.controllers.filters import LTIFilter, StaticGain, first_order_q, ric_lead_eta1
 from smric_cli.errors import ConfigError
+from smric_cli.validate import number
 from smric_cli.theorem import TheoremCheck, check_theorem
 
 _REQUIRED = ("n", "rho", "beta", "eta1", "eta2", "sigma0")
@@ -63,16 +63,7 @@ def load_config(name: str) -> tuple[dict[str, Any], str]:
 
 
 def _number(v: Any, where: str, *, nonneg: bool = True, below_one: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ConfigError(f"expected a number, got {v!r}", where)
-    v = float(v)
-    if not math.isfinite(v):
-        raise ConfigError(f"must be finite, got {v}", where)
-    if nonneg and v < 0:
-        raise ConfigError(f"must be >= 0, got {v}", where)
-    if below_one and v >= 1:
-        raise ConfigError(f"must be in [0, 1), got {v}", where)
-    return v
+    return number(v, where, nonneg=nonneg, below_one=below_one)
 
 
 def _numbers(v: Any, where: str, n: int, *, positive: bool = False, nonneg: bool = True) -> list[float]:

@@ -14,13 +14,13 @@ measured period; a continuous one (``period = 0``) has ``xc`` integrated with th
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from smric_cli.errors import ConfigError
+from smric_cli.validate import number
 
 #: Codes of the switching functions, as stored in a gain vector.
 SWITCHING = {"sgn": 0.0, "sat": 1.0, "tanh": 2.0}
@@ -117,7 +117,7 @@ class ControllerSpec:
             if key not in resolved:
                 raise ConfigError(f"unknown gain {key!r} for {self.name}; known: {', '.join(resolved)}",
                                   f"{where}.gains")
-            resolved[key] = _finite(value, f"{where}.gains.{key}", self.nonnegative)
+            resolved[key] = number(value, f"{where}.gains.{key}", nonneg=self.nonnegative)
         opts = dict(self.options)
         for key, value in (options or {}).items():
             if key not in opts:
@@ -128,18 +128,7 @@ class ControllerSpec:
                     raise ConfigError(f"{value!r} is not one of {', '.join(self.choices[key])}",
                                       f"{where}.options.{key}")
             else:
-                value = _finite(value, f"{where}.options.{key}", True)
+                value = number(value, f"{where}.options.{key}", nonneg=True)
             opts[key] = value
         assert self.build_law is not None
         return self.build_law(resolved, opts)
-
-
-def _finite(value: Any, where: str, nonnegative: bool) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"expected a number, got {value!r}", where)
-    value = float(value)
-    if not math.isfinite(value):
-        raise ConfigError(f"must be finite, got {value}", where)
-    if nonnegative and value < 0:
-        raise ConfigError(f"must be >= 0, got {value}", where)
-    return value

@@ -7,7 +7,6 @@ log that follows the run-log schema (SPEC section 6).
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +16,7 @@ import numpy as np
 import pyarrow as pa
 
 from smric_cli.errors import LogFileError
+from smric_cli.logs.parquet import read_run
 
 __all__ = ["Run", "load_run", "label_runs"]
 
@@ -54,24 +54,6 @@ class Run:
         return [c[len(prefix):] for c in self.table.column_names if c.startswith(prefix)]
 
 
-def _read_fallback(path: Path) -> tuple[pa.Table, dict[str, Any]]:
-    # Only used while smric_cli.logs.parquet is unavailable; same checks, same error type.
-    import pyarrow.parquet as pq
-
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowException, OSError) as exc:
-        raise LogFileError(f"{path}: not a Parquet file ({str(exc).splitlines()[0]})") from None
-    raw = (table.schema.metadata or {}).get(b"smric")
-    if raw is None:
-        raise LogFileError(f"{path}: not a smric run log (no 'smric' metadata)")
-    try:
-        meta = json.loads(raw)
-    except ValueError:
-        raise LogFileError(f"{path}: corrupt smric metadata (not JSON)") from None
-    return table, meta
-
-
 def load_run(path: str | Path) -> Run:
     """Load one run log.
 
@@ -95,10 +77,6 @@ def load_run(path: str | Path) -> Run:
         raise LogFileError(f"{path}: no such file")
     if not path.is_file():
         raise LogFileError(f"{path}: not a file")
-    try:
-        from smric_cli.logs.parquet import read_run
-    except ImportError:
-        read_run = _read_fallback
     table, meta = read_run(path)
     if isinstance(meta, dict) and meta.get("kind") == "monte-carlo":
         raise LogFileError(f"{path}: a Monte Carlo summary (one row per plant), not a per-tick run log")

@@ -112,6 +112,9 @@ def _batch(rhs, measure, c_init, c_out, c_deriv, x0, P, g, n_xc, n_diag, n_meas,
             XCF[b, i] = XC[n_rows - 1, i] if done == n_rows else math.nan
 
 
+_sampled: Callable[..., int] | None = None  # bound to loops.sampled_loop just before compiling
+
+
 @functools.cache
 def compiled_batch_loop() -> Callable[..., None]:
     """The compiled generic batch loop (parallel), built on first use (few runs need it)."""
@@ -256,7 +259,8 @@ def perturb(plant: Plant, n: int, uncertainty: float, seed: int = 0, names: Sequ
 def default_chunk(n_plants: int) -> int:
     """Plants per call: about 20 progress updates, a whole number of plants for every thread."""
     threads = numba.get_num_threads() if HAVE_NUMBA else 1
-    return max(threads, -(-(-(-n_plants // 20)) // threads) * threads)
+    per_update = math.ceil(n_plants / 20)
+    return max(threads, math.ceil(per_update / threads) * threads)
 
 
 def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: np.ndarray,
