@@ -26,7 +26,8 @@ def results() -> dict[str, dict[str, np.ndarray]]:
         assert r.completed
         e = np.abs(r.y - r.ref[:, :2])
         after4, after8 = r.t >= 4.0, r.t >= 8.0
-        out[name] = {"iae": np.trapezoid(e[after4], r.t[after4], axis=0), "residual": e[after8].max(axis=0)}
+        out[name] = {"iae": np.trapezoid(e[after4], r.t[after4], axis=0), "residual": e[after8].max(axis=0),
+                     "chattering": np.abs(np.diff(r.u, axis=0)).sum(axis=0) / r.t[-1]}
     return out
 
 
@@ -37,3 +38,8 @@ def test_ordering(results: dict[str, dict[str, np.ndarray]], metric: str, output
     robust = max(v["ndob-ismc"], v["ric-ismc"])
     assert min(v["ismc"], v["ndobc"]) > 2 * robust, v  # "poor" vs "robust": at least a factor 2 apart
     assert v["ric-ismc"] <= v["ndob-ismc"], v
+
+
+def test_ric_chatters_far_less_than_ndob_ismc(results: dict[str, dict[str, np.ndarray]]) -> None:
+    """Same beta = 2: the RIC term takes over what the switching term fights in ndob-ismc."""
+    assert np.all(results["ndob-ismc"]["chattering"] > 10 * results["ric-ismc"]["chattering"])
