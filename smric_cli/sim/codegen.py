@@ -139,6 +139,12 @@ def render(plant: Plant, law: ControlLaw, sizes: Sizes) -> str:
             done = k + 1
             break"""
 
+    start = f"""    tc = h * substeps
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    x = {x0}
+    u = {zu}
+    xc = {zxc}"""
     log_rows = "\n".join(f"""        for i in range({n}):
             {arr}[k, i] = {v}[i]""" for arr, v, n in (("X", "x", s.nx), ("M", "m", s.nm), ("XC", "xc", s.nxc),
                                                      ("UC", "ucmd", s.nu), ("D", "diag", s.nd)))
@@ -188,12 +194,7 @@ import numpy as np
 @_jit
 def sampled(x0, p, g, wtab, rtab, substeps, h, needs_ydot, u_lo, u_hi, X, M, UC, U, D, XC):
     n_rows = X.shape[0]
-    tc = h * substeps
-    h2 = 0.5 * h
-    h6 = h / 6.0
-    x = {x0}
-    u = {zu}
-    xc = {zxc}
+{start}
 {ticks(log_rows, "", log_u)}
     return done
 
@@ -231,12 +232,7 @@ def one_plant(b, x0, p, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_
               IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF):
     # A function of its own, called from the prange loop: keeps numba's parfor analysis out of it.
     n_rows = rtab.shape[0]
-    tc = h * substeps
-    h2 = 0.5 * h
-    h6 = h / 6.0
-    x = {x0}
-    u = {zu}
-    xc = {zxc}
+{start}
     for i in range({s.ny}):
         IAE[b, i] = 0.0
         ISE[b, i] = 0.0
