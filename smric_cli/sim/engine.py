@@ -82,9 +82,13 @@ class SimResponse:
     ref: np.ndarray
     completed: bool = True
     message: str = ""
-    compiled: bool = True
     loop: str = "specialised"
     extra: dict[str, object] = field(default_factory=dict)
+
+    @property
+    def compiled(self) -> bool:
+        """Whether numba ran it (the specialised or generic loop), not the Python path."""
+        return self.loop != "python"
 
     @property
     def y(self) -> np.ndarray:
@@ -187,7 +191,7 @@ def simulate(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "aut
     return SimResponse(plant=plant, law=law, scenario=scenario, t=t[keep], x=X[keep], m=M[keep],
                        xc=XC[keep], u_cmd=UC[keep], u=U[keep], diag=D[keep],
                        w=wtab[0:3 * n_steps + 1:3 * scenario.substeps][keep], ref=rtab[keep],
-                       completed=ok, message=message, compiled=which != "python", loop=which)
+                       completed=ok, message=message, loop=which)
 
 
 def simulate_continuous(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "auto") -> np.ndarray:
