@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -83,7 +83,6 @@ class SimResponse:
     completed: bool = True
     message: str = ""
     loop: str = "specialised"
-    extra: dict[str, object] = field(default_factory=dict)
 
     @property
     def compiled(self) -> bool:
