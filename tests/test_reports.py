@@ -293,3 +293,16 @@ def test_cli_bad_input(tmp_path: Path, kind: str) -> None:
     assert len(lines) == 1 and lines[0].startswith("smric: error: ") and str(path) in lines[0]
     with pytest.raises(LogFileError):
         load_run(path)
+
+
+def test_estimates_of_w_and_compensations_get_separate_figures(tmp_path: Path) -> None:
+    """An NDOB's dhat estimates w and is drawn with it; a RIC's dhat is a compensation term."""
+    ndob = load_run(make_log(tmp_path / "a.parquet", "ndob-ismc"))
+    ric = load_run(make_log(tmp_path / "b.parquet", "ric-ismc"))
+    ric.meta["controller"]["estimates"] = "u_est = -eta sigma (RIC compensation)"
+    assert [p.stem for p in plot_runs([ndob], tmp_path / "n")] == ["outputs", "errors", "controls", "sigma",
+                                                                     "disturbance"]
+    both = [p.stem for p in plot_runs([ndob, ric], tmp_path / "b")]
+    assert "disturbance" in both and "compensation" in both
+    only_ric = [p.stem for p in plot_runs([ric], tmp_path / "r")]
+    assert "compensation" in only_ric

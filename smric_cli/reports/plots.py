@@ -135,16 +135,23 @@ def _estimate(r: Run, name: str) -> np.ndarray:
     return v if np.any(np.nan_to_num(v) != 0) else np.full(len(v), np.nan)
 
 
-def plot_disturbance(runs: Sequence[Run], out: Path) -> Path | None:
-    """True disturbance ``w_i`` (dashed) against estimate ``dhat<i>``, paired by position.
+def _estimates_w(r: Run) -> bool:
+    """Whether the run's ``dhat`` estimates the disturbance ``w`` itself (an NDOB does; a RIC's
+    ``dhat`` is its compensation term, in input units, so it gets a figure of its own)."""
+    return str((r.meta.get("controller") or {}).get("estimates", "")).startswith("w")
 
-    What ``dhat`` estimates depends on the controller (``meta["controller"]["estimates"]``); the
-    documents list it per run.
-    """
+
+def _dhat_names(runs: Sequence[Run]) -> list[str]:
+    return _union(runs, lambda r: [c for c in r.table.column_names if c.startswith("dhat")])
+
+
+def plot_disturbance(runs: Sequence[Run], out: Path) -> Path | None:
+    """True disturbance ``w_i`` (dashed) against the estimates ``dhat<i>`` of the runs that estimate
+    ``w`` (``meta["controller"]["estimates"]`` starts with ``w``), paired by position."""
     ws = _union(runs, lambda r: r.names("w_"))
-    dh = _union(runs, lambda r: [c for c in r.table.column_names if c.startswith("dhat")])
+    dh = _dhat_names(runs)
     if not (_has_data(runs, [f"w_{w}" for w in ws]) or
-            any(np.any(np.isfinite(_estimate(r, d))) for r in runs for d in dh)):
+            any(_estimates_w(r) and np.any(np.isfinite(_estimate(r, d))) for r in runs for d in dh)):
         return None
     rows = [" / ".join(p for p in (f"w_{ws[i]}" if i < len(ws) else "", dh[i] if i < len(dh) else "") if p)
             for i in range(max(len(ws), len(dh)))]
@@ -154,11 +161,26 @@ def plot_disturbance(runs: Sequence[Run], out: Path) -> Path | None:
         s: Series = []
         if i < len(ws):
             s.append((f"w_{ws[i]}", r.column(f"w_{ws[i]}"), {"lw": 1.0, "ls": "--"}, True))
-        if i < len(dh):
-            s.append((dh[i], _estimate(r, dh[i]), {"lw": 1.2}, False))
+        if i < len(dh):  # every run gives the same series; NaN hides the ones that do not apply
+            s.append((dh[i], _estimate(r, dh[i]) if _estimates_w(r) else _nan_like(r), {"lw": 1.2}, False))
         return s
 
-    return _plot_lines(runs, out, "Disturbance w (dashed) and controller estimates dhat", rows, series)
+    return _plot_lines(runs, out, "Disturbance w (dashed) and its estimates", rows, series)
+
+
+def plot_compensation(runs: Sequence[Run], out: Path) -> Path | None:
+    """The compensation ``dhat`` of runs whose estimate is not ``w`` itself (e.g. the RIC's
+    ``-eta sigma``, which cancels the lumped matched disturbance in input units)."""
+    dh = _dhat_names(runs)
+    others = [r for r in runs if not _estimates_w(r)]
+    if not any(np.any(np.isfinite(_estimate(r, d))) for r in others for d in dh):
+        return None
+    return _plot_lines(runs, out, "Disturbance compensation (input units)", dh,
+                       lambda r, n: [("", _nan_like(r) if _estimates_w(r) else _estimate(r, n), {"lw": 1.2}, False)])
+
+
+def _nan_like(r: Run) -> np.ndarray:
+    return np.full(r.table.num_rows, np.nan)
 
 
 def plot_lateness(runs: Sequence[Run], out: Path) -> Path | None:
@@ -178,7 +200,8 @@ def plot_lateness(runs: Sequence[Run], out: Path) -> Path | None:
 #: file stem -> plot function; order is the report's order.
 PLOTS: dict[str, Callable[[Sequence[Run], Path], Path | None]] = {
     "outputs": plot_outputs, "errors": plot_errors, "controls": plot_controls,
-    "sigma": plot_sigma, "disturbance": plot_disturbance, "lateness": plot_lateness,
+    "sigma": plot_sigma, "disturbance": plot_disturbance, "compensation": plot_compensation,
+    "lateness": plot_lateness,
 }
 
 
