@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from plants.example import PLANT
+from plants.kernels import is_compiled
 from smric_cli.config import build_run, load_config
 from smric_cli.controllers.example import ISMC, RIC_ISMC
 from smric_cli.signals import Constant, paper_w1, paper_w2
@@ -49,6 +50,8 @@ def test_zoh_converges_to_continuous_control_as_period_shrinks() -> None:
 
 
 def test_python_slow_path_matches_compiled_kernels() -> None:
+    if not is_compiled(PLANT.rhs):
+        pytest.skip("kernels are not compiled here (SMRIC_NO_JIT or no numba): nothing to compare with")
     plant = dataclasses.replace(PLANT, rhs=PLANT.rhs.py_func, measure=PLANT.measure.py_func, core=None)
     law = RIC_ISMC.build()
     slow_law = dataclasses.replace(law, init=law.init.py_func, output=law.output.py_func, deriv=law.deriv.py_func,

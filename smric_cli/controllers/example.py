@@ -137,9 +137,27 @@ def ismc_deriv_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> Vec:
 # Array kernels (the generic interface of plants.kernels): unpack, call the core, pack.
 
 
+@inline
+def _m(m: np.ndarray) -> Vec:
+    return (m[0], m[1], m[2], m[3], m[4], m[5])
+
+
+@inline
+def _r(ref: np.ndarray) -> Vec:
+    return (ref[0], ref[1], ref[2], ref[3], ref[4], ref[5])
+
+
+@inline
+def _pack(u: np.ndarray, diag: np.ndarray, uu: Vec, dd: Vec) -> None:
+    u[0] = uu[0]
+    u[1] = uu[1]
+    for i in range(5):
+        diag[i] = dd[i]
+
+
 @kernel(CTRL_INIT)
 def _ndob_init(m: np.ndarray, ref: np.ndarray, g: np.ndarray, xc: np.ndarray) -> None:
-    v = ndob_init_core((m[0], m[1], m[2], m[3], m[4], m[5]), (ref[0], ref[1], ref[2], ref[3], ref[4], ref[5]), g)
+    v = ndob_init_core(_m(m), _r(ref), g)
     for i in range(4):
         xc[i] = v[i]
 
@@ -147,45 +165,38 @@ def _ndob_init(m: np.ndarray, ref: np.ndarray, g: np.ndarray, xc: np.ndarray) ->
 @kernel(CTRL_OUTPUT)
 def _ndob_output(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
                  u: np.ndarray, diag: np.ndarray) -> None:
-    uu, dd = ndob_output_core(t, (m[0], m[1], m[2], m[3], m[4], m[5]),
-                              (ref[0], ref[1], ref[2], ref[3], ref[4], ref[5]), (xc[0], xc[1], xc[2], xc[3]), g)
-    u[0] = uu[0]
-    u[1] = uu[1]
-    for i in range(5):
-        diag[i] = dd[i]
+    uu, dd = ndob_output_core(t, _m(m), _r(ref), (xc[0], xc[1], xc[2], xc[3]), g)
+    _pack(u, diag, uu, dd)
 
 
 @kernel(CTRL_DERIV)
 def _ndob_deriv(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
                 dxc: np.ndarray) -> None:
-    v = ndob_deriv_core(t, (m[0], m[1], m[2], m[3], m[4], m[5]), (ref[0], ref[1], ref[2], ref[3], ref[4], ref[5]),
-                        (xc[0], xc[1], xc[2], xc[3]), g)
+    v = ndob_deriv_core(t, _m(m), _r(ref), (xc[0], xc[1], xc[2], xc[3]), g)
     for i in range(4):
         dxc[i] = v[i]
 
 
 @kernel(CTRL_INIT)
 def _ismc_init(m: np.ndarray, ref: np.ndarray, g: np.ndarray, xc: np.ndarray) -> None:
-    xc[0] = 0.0
-    xc[1] = 0.0
+    v = ismc_init_core(_m(m), _r(ref), g)
+    xc[0] = v[0]
+    xc[1] = v[1]
 
 
 @kernel(CTRL_OUTPUT)
 def _ismc_output(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
                  u: np.ndarray, diag: np.ndarray) -> None:
-    uu, dd = ismc_output_core(t, (m[0], m[1], m[2], m[3], m[4], m[5]),
-                              (ref[0], ref[1], ref[2], ref[3], ref[4], ref[5]), (xc[0], xc[1]), g)
-    u[0] = uu[0]
-    u[1] = uu[1]
-    for i in range(5):
-        diag[i] = dd[i]
+    uu, dd = ismc_output_core(t, _m(m), _r(ref), (xc[0], xc[1]), g)
+    _pack(u, diag, uu, dd)
 
 
 @kernel(CTRL_DERIV)
 def _ismc_deriv(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
                 dxc: np.ndarray) -> None:
-    dxc[0] = m[0] - ref[0]
-    dxc[1] = m[1] - ref[1]
+    v = ismc_deriv_core(t, _m(m), _r(ref), (xc[0], xc[1]), g)
+    dxc[0] = v[0]
+    dxc[1] = v[1]
 
 
 _NDOB_CORE = LawCore(init=ndob_init_core, output=ndob_output_core, deriv=ndob_deriv_core)

@@ -52,27 +52,16 @@ def response_table(resp: Any) -> pa.Table:
         "t": resp.t, "tick": np.arange(n, dtype=np.int64),
         "lateness": np.full(n, np.nan), "compute_time": np.full(n, np.nan),
     }
-    for i, name in enumerate(plant.outputs):
-        cols[f"ref_{name}"] = resp.ref[:, i]
-    y = resp.y
-    for i, name in enumerate(plant.outputs):
-        cols[f"y_{name}"] = y[:, i]
-    for i, name in enumerate(plant.outputs):
-        cols[f"ref_dot_{name}"] = resp.ref[:, ny + i]
-    for i, name in enumerate(plant.states):
-        cols[f"x_{name}"] = resp.x[:, i]
-    for i, name in enumerate(plant.measurements):
-        cols[f"m_{name}"] = resp.m[:, i]
-    for i, name in enumerate(law.states):
-        cols[f"xc_{name}"] = resp.xc[:, i]
-    for i, name in enumerate(plant.inputs):
-        cols[f"u_cmd_{name}"] = resp.u_cmd[:, i]
-    for i, name in enumerate(plant.inputs):
-        cols[f"u_{name}"] = resp.u[:, i]
-    for i, name in enumerate(plant.disturbances):
-        cols[f"w_{name}"] = resp.w[:, i]
-    for i, name in enumerate(law.diagnostics):
-        cols[name] = resp.diag[:, i]
+    families = (  # (column prefix, signal names, values with one column per name)
+        ("ref_", plant.outputs, resp.ref[:, :ny]), ("y_", plant.outputs, resp.y),
+        ("ref_dot_", plant.outputs, resp.ref[:, ny:2 * ny]), ("x_", plant.states, resp.x),
+        ("m_", plant.measurements, resp.m), ("xc_", law.states, resp.xc),
+        ("u_cmd_", plant.inputs, resp.u_cmd), ("u_", plant.inputs, resp.u),
+        ("w_", plant.disturbances, resp.w), ("", law.diagnostics, resp.diag),
+    )
+    for prefix, names, values in families:
+        for i, name in enumerate(names):
+            cols[f"{prefix}{name}"] = values[:, i]
     fault = np.zeros(n, dtype=np.int32)
     if not resp.completed and n:
         fault[-1] |= FAULTS["non_finite"]
