@@ -19,6 +19,37 @@ class PlantCore:
 
     rhs: Callable[..., tuple[float, ...]]
     measure: Callable[..., tuple[float, ...]]
+    trig: "TrigSplit | None" = None
+
+
+@dataclass(frozen=True)
+class TrigSplit:
+    """The plant's ``rhs`` with its sines and cosines taken out, so a batch can vectorise them.
+
+    ``rhs(t, x, u, w, p)`` must equal ``given(t, x, u, w, p, f(args(t, x, p)))`` to the last bit,
+    where ``f`` applies ``funcs[i]`` (``"sin"`` or ``"cos"``) to the ``i``-th argument: write
+    ``rhs`` as exactly that call, so the maths exists once.  The batch loop then evaluates
+    ``args`` for a block of plants, one vector ``sin``/``cos`` call per argument
+    (:mod:`smric_cli.sim.vecmath`), and ``given`` per plant.
+
+    Attributes
+    ----------
+    args
+        ``(t, x, p) -> tuple`` of the angles ``rhs`` takes sines or cosines of.
+    funcs
+        ``"sin"`` or ``"cos"`` for each angle.
+    given
+        ``(t, x, u, w, p, values) -> dx``, with ``values[i] = funcs[i](args[i])``.
+    """
+
+    args: Callable[..., tuple[float, ...]]
+    funcs: tuple[str, ...]
+    given: Callable[..., tuple[float, ...]]
+
+    def __post_init__(self) -> None:
+        bad = [f for f in self.funcs if f not in ("sin", "cos")]
+        if bad:
+            raise ValueError(f"TrigSplit.funcs: {', '.join(map(repr, bad))} are not 'sin' or 'cos'")
 
 
 @dataclass(frozen=True)

@@ -55,8 +55,8 @@ def test_specialised_equals_generic_bitwise_on_perturbed_plants() -> None:
     sc = scenario(duration=0.5)
     for law in (ISMC_NOMINAL, RIC_MEASURED):
         a = simulate_batch(PLANT, law, sc, P, onset=0.1, method="generic")
-        b = simulate_batch(PLANT, law, sc, P, onset=0.1, method="specialised")
-        assert a.method == "generic" and b.method == "specialised"
+        b = simulate_batch(PLANT, law, sc, P, onset=0.1, method="specialised", vector_math=False)
+        assert a.method == "generic" and b.method == "specialised" and not b.vector_math
         for name in ("iae", "ise", "emax", "eres", "efinal", "x_final", "xc_final", "rows"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 

@@ -1,7 +1,8 @@
 """The :class:`~plants.base.Plant` record of the numerical example."""
 
-from plants.base import Plant, PlantCore
-from plants.example.dynamics import PARAM_NAMES, measure, measure_core, rhs, rhs_core
+from plants.base import Plant, PlantCore, TrigSplit
+from plants.example.dynamics import (PARAM_NAMES, TRIG_FUNCS, measure, measure_core, rhs, rhs_core,
+                                     rhs_given, trig_args)
 
 PLANT = Plant(
     name="example",
@@ -19,5 +20,6 @@ PLANT = Plant(
     u_min=(-1e6, -1e6),
     u_max=(1e6, 1e6),
     output_index=(0, 1),
-    core=PlantCore(rhs=rhs_core, measure=measure_core),
+    core=PlantCore(rhs=rhs_core, measure=measure_core,
+                   trig=TrigSplit(args=trig_args, funcs=TRIG_FUNCS, given=rhs_given)),
 )

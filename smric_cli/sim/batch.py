@@ -19,8 +19,11 @@ cannot compile) run on the same loop source as Python.  Every plant is independe
 not depend on the chunking or on the thread count.
 
 Plants and laws with scalar cores (all built-ins) run the generated specialised loop of
-:mod:`smric_cli.sim.codegen` instead, with the cores inlined: the same numbers to the last bit,
-several times faster; ``simulate_batch`` picks it automatically.
+:mod:`smric_cli.sim.codegen` instead, with the cores inlined, several times faster;
+``simulate_batch`` picks it automatically.  It gives the same numbers to the last bit, except that
+by default (``vector_math="auto"``) a plant that declares its sines and cosines
+(:class:`~plants.base.TrigSplit`) has them from libmvec, a few ulp from libm's
+(:mod:`smric_cli.sim.vecmath`); ``vector_math=False`` keeps libm's, and the bits.
 """
 
 from __future__ import annotations
@@ -159,6 +162,8 @@ class BatchResult:
         Whether the numba path ran.
     method
         Which loop ran: ``"specialised"``, ``"generic"`` (compiled) or ``"python"``.
+    vector_math
+        Whether the plant's sines and cosines came from libmvec (else from libm).
     """
 
     params: np.ndarray
@@ -179,6 +184,7 @@ class BatchResult:
     residual_from: float
     compiled: bool = True
     method: str = "generic"
+    vector_math: bool = False
 
     @property
     def finite(self) -> np.ndarray:
@@ -257,16 +263,16 @@ def perturb(plant: Plant, n: int, uncertainty: float, seed: int = 0, names: Sequ
 
 
 def default_chunk(n_plants: int) -> int:
-    """Plants per call: about 20 progress updates, a whole number of plants for every thread."""
-    threads = numba.get_num_threads() if HAVE_NUMBA else 1
+    """Plants per call: about 20 progress updates, whole blocks of plants for every thread."""
+    unit = (numba.get_num_threads() if HAVE_NUMBA else 1) * codegen.LANES
     per_update = math.ceil(n_plants / 20)
-    return max(threads, math.ceil(per_update / threads) * threads)
+    return max(unit, math.ceil(per_update / unit) * unit)
 
 
 def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: np.ndarray,
                    onset: float, residual_from: float = 8.0,
                    progress: Callable[[int], None] | None = None, chunk: int | None = None,
-                   method: str = "auto") -> BatchResult:
+                   method: str = "auto", vector_math: bool | str = "auto") -> BatchResult:
     """Run ``law`` on every plant ``params[b]`` with a sampled controller, metrics online.
 
     Parameters
@@ -288,7 +294,12 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
     method
         ``"specialised"`` (generated loop with the scalar cores inlined), ``"generic"`` (kernels
         through function pointers), ``"python"`` or ``"auto"`` (the fastest available, see
-        :func:`smric_cli.sim.engine.choose_loop`).  All give the same numbers to the last bit.
+        :func:`smric_cli.sim.engine.choose_loop`).  All give the same numbers to the last bit
+        (with ``vector_math=False``).
+    vector_math
+        ``"auto"`` (default): on the specialised loop, take the sines and cosines a plant declares
+        (:class:`~plants.base.TrigSplit`) from libmvec when :data:`~smric_cli.sim.vecmath.AVAILABLE`;
+        ``False``: libm's, the scalar loops' bits; ``True``: libmvec, or a ``ConfigError`` saying why not.
 
     Returns
     -------
@@ -319,6 +330,7 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
 
     which = choose_loop(plant, law, method)
     fast = codegen.loops_for(plant, law).batch if which == "specialised" else None
+    vector = _use_vector_math(plant, which, vector_math)
     x0 = np.ascontiguousarray(scenario.x0, dtype=np.float64)
     g = law.gain_vector
     lo = np.array(plant.u_min, dtype=np.float64)
@@ -333,7 +345,7 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
                     rows[s], XF[s], XCF[s])
             if fast is not None:
                 fast(x0, P[s], g, wtab, rtab, scenario.substeps, h, float(scenario.period), law.needs_ydot,
-                     lo, hi, float(onset), float(residual_from), *outs)
+                     lo, hi, float(onset), float(residual_from), vector, *outs)
             else:
                 loop = compiled_batch_loop() if which == "generic" else batch_loop_py
                 loop(plant.rhs, plant.measure, law.init, law.output, law.deriv, x0, P[s], g, nxc,
@@ -346,4 +358,21 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
                        rows=rows, x_final=XF, xc_final=XCF, states=tuple(plant.states),
                        controller_states=tuple(law.states), n_rows=n_rows, onset=float(onset),
                        residual_from=float(residual_from), compiled=which != "python",
-                       method=which, **res)
+                       method=which, vector_math=vector, **res)
+
+
+def _use_vector_math(plant: Plant, which: str, wanted: bool | str) -> bool:
+    """Whether the batch takes the plant's sines and cosines from libmvec (see ``simulate_batch``)."""
+    from smric_cli.sim import vecmath
+
+    if wanted not in ("auto", True, False):
+        raise ConfigError(f"must be 'auto', true or false, got {wanted!r}", "monte_carlo.vector_math")
+    if wanted is False:
+        return False
+    why = ("" if which == "specialised" else f"the {which} loop has no vector path") or \
+          ("" if plant.core is not None and plant.core.trig is not None
+           else f"plant {plant.name!r} declares no TrigSplit") or \
+          ("" if vecmath.AVAILABLE else vecmath.REASON)
+    if why and wanted is True:
+        raise ConfigError(f"vector math is not available: {why}", "monte_carlo.vector_math")
+    return not why

@@ -9,12 +9,16 @@ for one (plant, controller) pair is written out as a small Python module in smri
 importing the cores by name; numba's disk cache then works as for any module.
 
 The generated module holds three loops with exactly the operation order of the generic ones
-(so results agree to the last bit, which the tests check):
+(so results agree to the last bit, which the tests check, but see ``vector`` below):
 
 * ``sampled``: the ZOH loop of :func:`smric_cli.sim.engine.simulate`, logging every tick;
 * ``continuous``: control recomputed at every RK4 stage (:func:`simulate_continuous`);
 * ``batch``: the sampled loop for many parameter rows in parallel, with online metrics
-  (:func:`smric_cli.sim.batch.simulate_batch`).
+  (:func:`smric_cli.sim.batch.simulate_batch`), in blocks of ``LANES`` plants laid out side by
+  side (``block``), so that a plant's sines and cosines, when its core declares them
+  (:class:`~plants.base.TrigSplit`), are taken for a whole block in one vector call.  That is the
+  one place where the bits may differ: ``vector=True`` uses libmvec (a few ulp from libm, see
+  :mod:`~smric_cli.sim.vecmath`); ``vector=False`` gives the sampled loop's bits.
 """
 
 from __future__ import annotations
@@ -33,8 +37,13 @@ from typing import Any, Callable
 from plants.base import Plant, PlantCore
 from plants.kernels import HAVE_NUMBA
 from smric_cli.controllers.base import ControlLaw, LawCore
+from smric_cli.sim import vecmath
 
-VERSION = 4  # bump when the template changes
+VERSION = 5  # bump when the template changes
+#: Plants per ``block`` of the batch loop, a multiple of every SIMD width of :mod:`~smric_cli.sim.vecmath`.
+#: Measured on one core (numerical example, ric-ismc): 16 lanes 24, 64 lanes 31, 256 lanes 23 M
+#: plant-steps/s; fewer lanes leave the per-tick work unamortised, more spill out of L1.
+LANES = 64
 
 
 @dataclass(frozen=True)
@@ -69,6 +78,154 @@ def _source_stamp(fns: list[Callable[..., Any]]) -> str:
     return h.hexdigest()[:16]
 
 
+def _block(plant: Plant, s: Sizes, row_w: Callable[[str], str], ref_k: str, clip: str,
+           fin: Callable[[str, int], str]) -> str:
+    """Source of ``block``: ``LANES`` plants side by side, structure of arrays (a column per lane).
+
+    Each lane runs exactly the sampled loop's operations in its order; only the place of the
+    numbers in memory differs.  With a :class:`~plants.base.TrigSplit`, every RK stage gathers the
+    lanes' angles into a row and takes their sines/cosines in one vector call (``vector=True``:
+    libmvec, a few ulp from libm; ``vector=False``: ``math.sin``/``math.cos``, the same bits as
+    :func:`sampled`).  A lane that stops (non-finite control or state) is marked done and its state
+    reset to ``x0``, so that it keeps the shared vector calls on their fast paths; it reports nothing more.
+    """
+    trig = plant.core.trig if plant.core is not None else None
+    lane = lambda arr, n: _tup(arr + "[{i}, l]", n)  # noqa: E731
+    put = lambda arr, v, n, ind: "\n".join(  # noqa: E731
+        f"{ind}{arr}[{i}, l] = {v}[{i}]" for i in range(n)) or f"{ind}pass"
+    yidx = list(plant.output_index)
+
+    def stage(t: str, src: str, w: str, out: str) -> str:
+        """``out[:, l] = f(t, src[:, l], U[:, l], w, PL[l])`` for every lane."""
+        ind = "            "
+        if trig is None:
+            return (f"{ind}for l in range(LANES):\n"
+                    f"{ind}    d = RHS({t}, {lane(src, s.nx)}, {lane('U', s.nu)}, {w}, PL[l])\n"
+                    + put(out, "d", s.nx, ind + "    "))
+        na = len(trig.funcs)
+        lines = [f"{ind}for l in range(LANES):",
+                 f"{ind}    a = TRIG_ARGS({t}, {lane(src, s.nx)}, PL[l])"]
+        lines += [f"{ind}    A[{i}, l] = a[{i}]" for i in range(na)]
+        lines += [f"{ind}v{fn}(A[{i}], S[{i}], vector)" for i, fn in enumerate(trig.funcs)]
+        lines += [f"{ind}for l in range(LANES):",
+                  f"{ind}    d = RHS_GIVEN({t}, {lane(src, s.nx)}, {lane('U', s.nu)}, {w}, PL[l], "
+                  f"{lane('S', na)})",
+                  put(out, "d", s.nx, ind + "    ")]
+        return "\n".join(lines)
+
+    def axpy(a: str, k: str) -> str:
+        return (f"            for l in range(LANES):\n"
+                f"                for i in range({s.nx}):\n"
+                f"                    XS[i, l] = X[i, l] + {a} * {k}[i, l]")
+
+    metrics = "\n".join(f"""                e = abs(x[{yidx[i]}] - ref[{i}])
+                EFIN[b, {i}] = e
+                if t_log >= onset:
+                    if k < n_rows - 1:
+                        IAE[b, {i}] += e * period
+                        ISE[b, {i}] += e * e * period
+                    if e > EMAX[b, {i}]:
+                        EMAX[b, {i}] = e
+                if t_log >= resid_from and e > ERES[b, {i}]:
+                    ERES[b, {i}] = e""" for i in range(s.ny))
+    na = len(trig.funcs) if trig is not None else 0
+    return f"""@_jit
+def block(b0, x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi, onset, resid_from, vector,
+          IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF):
+    # Plants b0 .. b0 + nb - 1 in lanes 0 .. nb - 1; spare lanes run a copy of plant b0, unreported.
+    n_rows = rtab.shape[0]
+    nb = min(LANES, P.shape[0] - b0)
+    tc = h * substeps
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    PL = np.empty((LANES, P.shape[1]))  # private rows: no refcount traffic shared across threads
+    X = np.empty(({s.nx}, LANES))
+    XS = np.empty(({s.nx}, LANES))
+    K1 = np.empty(({s.nx}, LANES))
+    K2 = np.empty(({s.nx}, LANES))
+    K3 = np.empty(({s.nx}, LANES))
+    K4 = np.empty(({s.nx}, LANES))
+    U = np.zeros(({s.nu}, LANES))
+    XC = np.zeros(({s.nxc}, LANES))
+    A = np.zeros(({na}, LANES))
+    S = np.zeros(({na}, LANES))
+    DONE = np.full(LANES, n_rows)
+    for l in range(LANES):
+        PL[l] = P[b0 + l] if l < nb else P[b0]
+        for i in range({s.nx}):
+            X[i, l] = x0[i]
+    for l in range(nb):
+        for i in range({s.ny}):
+            IAE[b0 + l, i] = 0.0
+            ISE[b0 + l, i] = 0.0
+            EMAX[b0 + l, i] = 0.0
+            ERES[b0 + l, i] = 0.0
+            EFIN[b0 + l, i] = math.nan
+    running = LANES
+    for k in range(n_rows):
+        t = k * tc
+        t_log = k * period
+        j0 = k * substeps
+        ref = {ref_k}
+        w = {row_w('3 * j0')}
+        last = k == n_rows - 1
+        for l in range(LANES):
+            if DONE[l] < n_rows:
+                continue
+            p = PL[l]
+            x = {lane('X', s.nx)}
+            u = {lane('U', s.nu)}
+            dx = RHS(t, x, u, w, p) if needs_ydot else {_tup("0.0", s.nx)}
+            m = MEASURE(t, x, dx, p)
+            xc = C_INIT(m, ref, g) if k == 0 else {lane('XC', s.nxc)}
+            ucmd, diag = C_OUT(t, m, ref, xc, g)
+            if not ({fin("ucmd", s.nu)}):
+                DONE[l] = k
+                running -= 1
+                continue
+            if l < nb:
+                b = b0 + l
+{metrics}
+            u = {clip}
+{put("U", "u", s.nu, "            ")}
+            if not last:
+                dxc = C_DERIV(t, m, ref, xc, g)
+                xc = {_tup("xc[{i}] + tc * dxc[{i}]", s.nxc)}
+{put("XC", "xc", s.nxc, "            ")}
+        if last or running == 0:
+            break
+        for s in range(substeps):
+            j = j0 + s
+            ts = j * h
+{stage("ts", "X", row_w("3 * j"), "K1")}
+{axpy("h2", "K1")}
+{stage("ts + h2", "XS", row_w("3 * j + 1"), "K2")}
+{axpy("h2", "K2")}
+{stage("ts + h2", "XS", row_w("3 * j + 1"), "K3")}
+{axpy("h", "K3")}
+{stage("ts + h", "XS", row_w("3 * j + 2"), "K4")}
+            for l in range(LANES):
+                for i in range({s.nx}):
+                    X[i, l] = X[i, l] + h6 * (K1[i, l] + 2.0 * K2[i, l] + 2.0 * K3[i, l] + K4[i, l])
+        for l in range(LANES):
+            if DONE[l] == n_rows:
+                x = {lane('X', s.nx)}
+                if {fin("x", s.nx)}:
+                    continue
+                DONE[l] = k + 1
+                running -= 1
+            for i in range({s.nx}):  # a stopped lane idles at x0
+                X[i, l] = x0[i]
+    for l in range(nb):
+        b = b0 + l
+        ROWS[b] = DONE[l]
+        ok = DONE[l] == n_rows  # a stopped plant has no final state (as the generic batch reports it)
+        for i in range({s.nx}):
+            XF[b, i] = X[i, l] if ok else math.nan
+        for i in range({s.nxc}):
+            XCF[b, i] = XC[i, l] if ok else math.nan"""
+
+
 def render(plant: Plant, law: ControlLaw, sizes: Sizes) -> str:
     """Source of the specialised module for ``plant`` under ``law``."""
     pc, lc = plant.core, law.core
@@ -79,6 +236,10 @@ def render(plant: Plant, law: ControlLaw, sizes: Sizes) -> str:
                       ("C_OUT", lc.output), ("C_DERIV", lc.deriv)):
         module, name = _target(fn)
         imports.append(f"from {module} import {name} as {alias}")
+    if pc.trig is not None:
+        for alias, fn in (("TRIG_ARGS", pc.trig.args), ("RHS_GIVEN", pc.trig.given)):
+            module, name = _target(fn)
+            imports.append(f"from {module} import {name} as {alias}")
     zx = _tup("0.0", s.nx)
     zu = _tup("0.0", s.nu)
     zxc = _tup("0.0", s.nxc)
@@ -167,17 +328,7 @@ def render(plant: Plant, law: ControlLaw, sizes: Sizes) -> str:
     k1x, k1c = zaxpy("h2", "k1")
     k2x, k2c = zaxpy("h2", "k2")
     k3x, k3c = zaxpy("h", "k3")
-    metrics = "        t_log = k * period\n" + "\n".join(
-        f"""        e = abs(x[{yidx[i]}] - ref[{i}])
-        EFIN[b, {i}] = e
-        if t_log >= onset:
-            if k < n_rows - 1:
-                IAE[b, {i}] += e * period
-                ISE[b, {i}] += e * e * period
-            if e > EMAX[b, {i}]:
-                EMAX[b, {i}] = e
-        if t_log >= resid_from and e > ERES[b, {i}]:
-            ERES[b, {i}] = e""" for i in range(s.ny))
+    block_src = _block(plant, s, row_w, ref_k, clip, fin)
     return f'''"""Generated by smric_cli.sim.codegen (version {VERSION}) for {plant.name} under {law.name}; do not edit."""
 import math
 
@@ -185,6 +336,10 @@ import numpy as np
 {"import numba" if HAVE_NUMBA else ""}
 
 {chr(10).join(imports)}
+from smric_cli.sim.vecmath import vsin, vcos
+
+LANES = {LANES}
+VECMATH_WIDTH = {vecmath.WIDTH}  # the compiled vsin/vcos differ with it: part of this file's name (cache key)
 
 {"_jit = numba.njit(cache=True)" if HAVE_NUMBA else "_jit = lambda f: f"}
 {"_pjit = numba.njit(cache=True, parallel=True)" if HAVE_NUMBA else "_pjit = lambda f: f"}
@@ -227,36 +382,15 @@ def continuous(x0, p, g, wtab, rtab, n_steps, h, needs_ydot, z_out):
     return done
 
 
-@_jit
-def one_plant(b, x0, p, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi, onset, resid_from,
-              IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF):
-    # A function of its own, called from the prange loop: keeps numba's parfor analysis out of it.
-    n_rows = rtab.shape[0]
-{start}
-    for i in range({s.ny}):
-        IAE[b, i] = 0.0
-        ISE[b, i] = 0.0
-        EMAX[b, i] = 0.0
-        ERES[b, i] = 0.0
-        EFIN[b, i] = math.nan
-{ticks("", metrics, "")}
-    ROWS[b] = done
-    if done < n_rows:  # stopped: no final state (as the generic batch reports it)
-        x = {_tup("math.nan", s.nx)}
-        xc = {_tup("math.nan", s.nxc)}
-    for i in range({s.nx}):
-        XF[b, i] = x[i]
-    for i in range({s.nxc}):
-        XCF[b, i] = xc[i]
+{block_src}
 
 
 @_pjit
-def batch(x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi, onset, resid_from,
+def batch(x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi, onset, resid_from, vector,
           IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF):
-    for b in prange(P.shape[0]):
-        p = P[b].copy()  # private: a shared row view's refcount would be contended across threads
-        one_plant(b, x0, p, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi, onset, resid_from,
-                  IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF)
+    for blk in prange((P.shape[0] + LANES - 1) // LANES):
+        block(blk * LANES, x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi, onset,
+              resid_from, vector, IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF)
 '''
 
 
@@ -292,7 +426,9 @@ def loops_for(plant: Plant, law: ControlLaw) -> ModuleType:
     """The generated module for ``plant`` under ``law`` (written once, then imported from cache)."""
     sizes = sizes_of(plant, law)
     assert plant.core is not None and law.core is not None
-    cores = [plant.core.rhs, plant.core.measure, law.core.init, law.core.output, law.core.deriv]
+    cores = [plant.core.rhs, plant.core.measure, law.core.init, law.core.output, law.core.deriv, vecmath.vsin]
+    if plant.core.trig is not None:
+        cores += [plant.core.trig.args, plant.core.trig.given]
     source = render(plant, law, sizes)
     key = hashlib.sha256(f"{VERSION}|{source}|{_source_stamp(cores)}".encode()).hexdigest()[:20]
     if key in _LOADED:
