@@ -10,7 +10,8 @@ Layout of a run config (see ``configs/example.toml``)::
     [disturbance]  one signal spec per plant disturbance (see smric_cli.signals)
     [reference]    one signal spec per plant output
     [report]       onset, residual_from [s], settle_band, sigma_tol
-    [monte_carlo]  n, uncertainty, seed, params (names to perturb; default all)
+    [monte_carlo]  n, uncertainty, seed, params (names to perturb; default all),
+                   vector_math ("auto", true, false: the plants' sines from libmvec or libm)
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ _SECTIONS: dict[str, set[str] | None] = {
     "seed": None, "plant": {"name", "x0", "params"}, "controller": {"name", "period"},
     "controllers": None, "sim": {"duration", "substeps"}, "disturbance": None, "reference": None,
     "report": {"onset", "residual_from", "settle_band", "sigma_tol"},
-    "monte_carlo": {"n", "uncertainty", "seed", "params"}, "check": None, "description": None, "origin": None,
+    "monte_carlo": {"n", "uncertainty", "seed", "params", "vector_math"}, "check": None, "description": None, "origin": None,
 }
 
 

@@ -151,6 +151,20 @@ def test_monte_carlo_writes_one_row_per_plant(tmp_path: Path) -> None:
     assert code == 2 and "monte_carlo.uncertainty" in out
 
 
+def test_monte_carlo_vector_math_is_a_config_key(tmp_path: Path) -> None:
+    import json
+
+    code, out = run("sim", "--monte-carlo", "4", "--duration", "0.1", "--set", "monte_carlo.vector_math=false",
+                    "--out", str(tmp_path), "--no-report")
+    assert code == 0 and "libm sines" in out, out
+    meta = json.loads(pq.read_schema(tmp_path / "ric-ismc-mc.parquet").metadata[b"smric"])
+    assert meta["monte_carlo"]["vector_math"] is False and meta["monte_carlo"]["method"] == "specialised"
+    code, out = run("sim", "--monte-carlo", "4", "--duration", "0.1", "--set", "monte_carlo.vector_math=yes",
+                    "--out", str(tmp_path / "b"), "--no-report")
+    assert code == 2 and out.strip().count("\n") == 0, out
+    assert "monte_carlo.vector_math" in out and "'auto', true or false" in out
+
+
 def test_help_lists_every_command_with_its_summary() -> None:
     from smric_cli.cli.main import COMMANDS, SUMMARIES
 

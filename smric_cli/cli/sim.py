@@ -13,6 +13,7 @@ from smric_cli.config import Run, apply_overrides, build_run
 from smric_cli.errors import ConfigError, SimulationError
 from smric_cli.logs.parquet import write_run
 from smric_cli.sim.engine import simulate
+from smric_cli.validate import number
 
 
 @click.command()
@@ -63,8 +64,9 @@ def sim(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], plant
         mc["uncertainty"] = uncertainty
     if seed is not None:
         mc["seed"] = seed
+    mc = _mc_settings(mc)  # checked before anything runs
     logs = [_single(run, out) for run in runs]
-    if int(mc.get("n", 0)) > 0:
+    if mc["n"] > 0:
         for run in runs:
             _monte_carlo(run, mc, out)
     if make_report:
@@ -83,25 +85,36 @@ def _single(run: Run, out: Path) -> Path:
     return path
 
 
+def _mc_settings(mc: dict[str, Any]) -> dict[str, Any]:
+    """The ``[monte_carlo]`` table with defaults filled in, or a ConfigError naming the bad key."""
+    out = {"n": int(number(mc.get("n", 0), "monte_carlo.n", nonneg=True, integer=True)),
+           "uncertainty": number(mc.get("uncertainty", 0.3), "monte_carlo.uncertainty", nonneg=True, below_one=True),
+           "seed": int(number(mc.get("seed", 0), "monte_carlo.seed", nonneg=True, integer=True)),
+           "params": mc.get("params"), "vector_math": mc.get("vector_math", "auto")}
+    if out["vector_math"] not in ("auto", True, False):
+        raise ConfigError(f"must be 'auto', true or false, got {out['vector_math']!r}", "monte_carlo.vector_math")
+    return out
+
+
 def _monte_carlo(run: Run, mc: dict[str, Any], out: Path) -> Path:
     from smric_cli.logs.parquet import versions, write_table
     from smric_cli.sim.batch import perturb, simulate_batch
 
-    n = int(mc["n"])
-    unc = float(mc.get("uncertainty", 0.3))
-    if not 0 <= unc < 1:
-        raise ConfigError(f"must be in [0, 1), got {unc}", "monte_carlo.uncertainty")
-    params = perturb(run.plant, n, unc, int(mc.get("seed", 0)), names=mc.get("params"))
+    n, unc = mc["n"], mc["uncertainty"]
+    params = perturb(run.plant, n, unc, mc["seed"], names=mc["params"])
     onset = run.report.get("onset", 0.0)
     with click.progressbar(length=n, label=f"Monte Carlo {run.law.name}", file=click.get_text_stream("stderr")) as bar:
         result = simulate_batch(run.plant, run.law, run.scenario, params, onset=onset,
-                                residual_from=run.report.get("residual_from", 8.0), progress=bar.update)
+                                residual_from=run.report.get("residual_from", 8.0), progress=bar.update,
+                                vector_math=mc["vector_math"])
     meta = {"format": 1, "kind": "monte-carlo", "plant": {"name": run.plant.name, "outputs": list(run.plant.outputs)},
             "controller": {"name": run.law.name, "gains": run.law.gains},
-            "monte_carlo": {"n": n, "uncertainty": unc, "seed": int(mc.get("seed", 0))},
+            "monte_carlo": {"n": n, "uncertainty": unc, "seed": mc["seed"],
+                            "method": result.method, "vector_math": result.vector_math},
             "config": run.config, "versions": versions()}
     path = write_table(result.to_table(), meta, out / f"{run.law.name}-mc.parquet")
-    click.echo(f"monte carlo: {path}  ({n} plants, ±{unc:.0%})")
+    maths = "libmvec sines" if result.vector_math else "libm sines"
+    click.echo(f"monte carlo: {path}  ({n} plants, ±{unc:.0%}, {result.method} loop, {maths})")
     _mc_summary(result.to_table(), run)
     return path
 
