@@ -35,6 +35,9 @@ def test_bench_sim_cli_json_small(tmp_path, monkeypatch) -> None:
     data = json.loads(result.output)
     assert data["ours"]["n_steps"] == 500 and data["ours"]["per_step_us"] > 0
     assert data["batch"]["n_plants"] == 5 and data["batch"]["plant_steps_per_s"] > 0
+    assert data["sines"]["libm_ns"] > 0 and data["sines"]["libmvec_ns"] > 0
+    if data["batch"]["vector_math"]:  # the exact path is timed beside the vector one
+        assert data["batch_libm"]["vector_math"] is False
     if "skipped" not in data["c"]:
         assert data["max_diff_vs_c"] <= 1e-6
         assert list((tmp_path / "smric" / "bench").glob("*/reference_loop"))

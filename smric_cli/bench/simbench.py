@@ -172,7 +172,8 @@ def _batch_setup(kind: str, duration: float) -> tuple[Any, Any, Any]:
 
 
 def time_batch(n_plants: int = 10_000, duration: float = 20.0, uncertainty: float = 0.3, seed: int = 0,
-               threads: int | None = None, method: str = "auto", kind: str = "monte-carlo") -> dict[str, Any]:
+               threads: int | None = None, method: str = "auto", kind: str = "monte-carlo",
+               vector_math: bool | str = "auto") -> dict[str, Any]:
     """Monte Carlo batch throughput (warm-up on a tiny batch first, so compile time is excluded)."""
     import dataclasses
 
@@ -187,9 +188,9 @@ def time_batch(n_plants: int = 10_000, duration: float = 20.0, uncertainty: floa
         if threads is not None:
             numba.set_num_threads(threads)
         warm = dataclasses.replace(scenario, duration=10 * scenario.period)
-        simulate_batch(plant, law, warm, params[:2], onset=4.0, method=method)
+        simulate_batch(plant, law, warm, params[:2], onset=4.0, method=method, vector_math=vector_math)
         t0 = time.perf_counter()
-        res = simulate_batch(plant, law, scenario, params, onset=4.0, method=method)
+        res = simulate_batch(plant, law, scenario, params, onset=4.0, method=method, vector_math=vector_math)
         elapsed = time.perf_counter() - t0
         used = numba.get_num_threads()
     finally:
@@ -199,9 +200,33 @@ def time_batch(n_plants: int = 10_000, duration: float = 20.0, uncertainty: floa
     res.to_table()
     return {"workload": kind, "controller": law.name, "period": scenario.period, "substeps": scenario.substeps,
             "n_plants": n_plants, "duration": duration, "uncertainty": uncertainty, "threads": used,
-            "method": res.method, "elapsed_s": elapsed, "plant_steps_per_s": steps / elapsed,
+            "method": res.method, "vector_math": res.vector_math, "elapsed_s": elapsed,
+            "plant_steps_per_s": steps / elapsed,
             "plant_steps_per_s_per_core": steps / elapsed / used, "table_s": time.perf_counter() - t1,
             "finite_fraction": float(np.mean(res.finite))}
+
+
+def time_sines(n: int = 4096, repeats: int = 200) -> dict[str, Any]:
+    """ns per ``sin`` over an array of plant-sized angles: libm element by element, and libmvec."""
+    import numba
+
+    from smric_cli.sim import vecmath
+
+    @numba.njit
+    def loop(src, dst, vector, reps):  # type: ignore[no-untyped-def]
+        for _ in range(reps):
+            vecmath.vsin(src, dst, vector)
+
+    src = np.random.default_rng(0).uniform(-1.0, 1.0, n)
+    dst = np.empty_like(src)
+    out: dict[str, Any] = {"n": n, "repeats": repeats, "vector_width": vecmath.WIDTH,
+                           "vector_available": vecmath.AVAILABLE, "vector_reason": vecmath.REASON}
+    for key, vector in (("libm_ns", False), ("libmvec_ns", True)):
+        loop(src, dst, vector, 1)
+        t0 = time.perf_counter()
+        loop(src, dst, vector, repeats)
+        out[key] = (time.perf_counter() - t0) / (n * repeats) * 1e9
+    return out
 
 
 def time_whole_sim() -> dict[str, Any]:
@@ -249,6 +274,8 @@ def run(n_steps: int = N_STEPS, repeats: int = 5, reference: Path | None = None,
             result["max_diff_vs_c"] = float(np.max(np.abs(np.array(ours["final"]) - np.array(c["final"]))))
     if n_steps == N_STEPS:
         result["max_diff_vs_readme"] = float(np.max(np.abs(np.array(ours["final"]) - REFERENCE_FINAL_RK4)))
+    say("timing sines (libm, libmvec) ...")
+    result["sines"] = time_sines()
     if batch > 0:
         for kind in BATCH_WORKLOADS:
             key = "batch" if kind == "monte-carlo" else "batch_reference"
@@ -257,6 +284,9 @@ def run(n_steps: int = N_STEPS, repeats: int = 5, reference: Path | None = None,
             if single_thread and result["threads"] > 1:
                 say("... and with 1 thread")
                 result[f"{key}_1_thread"] = time_batch(batch, batch_duration, threads=1, kind=kind)
+            if result[key]["vector_math"]:
+                say("... and with libm's sines (the scalar loops' bits)")
+                result[f"{key}_libm"] = time_batch(batch, batch_duration, kind=kind, vector_math=False)
     if whole_sim:
         say("timing smric sim (two runs) ...")
         result["whole_sim"] = time_whole_sim()
@@ -280,12 +310,19 @@ def format_lines(r: dict[str, Any]) -> list[str]:
                      f"({'OK' if r['max_diff_vs_c'] <= 1e-6 else 'MISMATCH'}, tolerance 1e-6)")
     if "max_diff_vs_readme" in r:
         lines.append(f"final state vs README: max |diff| = {r['max_diff_vs_readme']:.3g}")
-    for key in ("batch", "batch_1_thread", "batch_reference", "batch_reference_1_thread"):
+    if "sines" in r:
+        sn = r["sines"]
+        vec = (f"libmvec {sn['libmvec_ns']:.3g} ns ({sn['vector_width']} lanes)" if sn["vector_available"]
+               else f"libmvec unavailable ({sn['vector_reason']})")
+        lines.append(f"sines: libm {sn['libm_ns']:.3g} ns, {vec} per sin over {sn['n']} angles")
+    for key in ("batch", "batch_1_thread", "batch_libm", "batch_reference", "batch_reference_1_thread",
+                "batch_reference_libm"):
         if key in r:
             b = r[key]
             lines.append(f"batch {b['workload']} ({b['controller']}, controller every {b['period']:g} s, "
                          f"{b['substeps']} RK4 substeps; {b['n_plants']} plants, {b['duration']:g} s, "
-                         f"{b['threads']} thread(s), {b['method']}): {b['plant_steps_per_s'] / 1e6:.3g} M "
+                         f"{b['threads']} thread(s), {b['method']}, {'libmvec' if b['vector_math'] else 'libm'} "
+                         f"sines): {b['plant_steps_per_s'] / 1e6:.3g} M "
                          f"RK4 plant-steps/s, {b['plant_steps_per_s_per_core'] / 1e6:.3g} M/s per core")
     w = r.get("whole_sim")
     if w is not None:
