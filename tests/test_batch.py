@@ -15,6 +15,15 @@ from smric_cli.signals import Constant, Sine, paper_w1, paper_w2
 from smric_cli.sim.batch import perturb, simulate_batch
 from smric_cli.sim.engine import Scenario, simulate
 
+COMPILED = is_compiled(PLANT.rhs)
+
+
+def needs(method: str) -> None:
+    """Skip a test of a compiled loop where nothing is compiled (``SMRIC_NO_JIT=1``)."""
+    if method in ("generic", "specialised") and not COMPILED:
+        pytest.skip(f"the {method} loop needs compiled kernels (SMRIC_NO_JIT or no numba)")
+
+
 ISMC_NOMINAL = ISMC.build({"c1": 4, "c2": 4, "c3": 4, "c4": 4}, {"surface": "nominal"})
 RIC_MEASURED = RIC_ISMC.build({}, {"switching": "sat", "phi": 0.05})
 
@@ -38,6 +47,7 @@ def metrics_from_log(resp, onset: float, residual_from: float) -> dict[str, np.n
 @pytest.mark.parametrize("law", [ISMC_NOMINAL, RIC_MEASURED], ids=["ismc-nominal", "ric-ismc-measured"])
 @pytest.mark.parametrize("method", ["generic", "auto"])
 def test_single_nominal_plant_matches_simulate(law, method) -> None:
+    needs(method)
     sc = scenario(duration=2.0)
     resp = simulate(PLANT, law, sc)
     res = simulate_batch(PLANT, law, sc, PLANT.param_vector()[None, :], onset=0.3, residual_from=1.0,
@@ -51,6 +61,7 @@ def test_single_nominal_plant_matches_simulate(law, method) -> None:
 
 
 def test_specialised_equals_generic_bitwise_on_perturbed_plants() -> None:
+    needs("specialised")
     P = perturb(PLANT, 37, 0.3, seed=3)  # not a multiple of the thread count
     sc = scenario(duration=0.5)
     for law in (ISMC_NOMINAL, RIC_MEASURED):
@@ -63,6 +74,7 @@ def test_specialised_equals_generic_bitwise_on_perturbed_plants() -> None:
 
 @pytest.mark.parametrize("method", ["generic", "specialised"])
 def test_independent_of_chunking_and_threads(method) -> None:
+    needs(method)
     numba = pytest.importorskip("numba")
     P = perturb(PLANT, 20, 0.3, seed=1)
     sc = scenario(duration=0.3)
@@ -107,7 +119,7 @@ def test_divergence_is_reported_like_simulate() -> None:
     resp = simulate(PLANT, ISMC_NOMINAL, dataclasses.replace(sc, params=params))
     assert not resp.completed
     P = np.vstack([PLANT.param_vector(), params])
-    for method in ("generic", "specialised"):
+    for method in ("generic", "specialised") if COMPILED else ("python",):
         res = simulate_batch(PLANT, ISMC_NOMINAL, sc, P, onset=0.0, residual_from=0.0, method=method)
         assert res.finite.tolist() == [True, False]
         assert res.rows[1] == len(resp.t)
@@ -117,6 +129,20 @@ def test_divergence_is_reported_like_simulate() -> None:
         np.testing.assert_allclose(res.iae[1], ref["iae"] + last, rtol=1e-12)
         np.testing.assert_array_equal(res.emax[1], ref["emax"])
         np.testing.assert_array_equal(res.efinal[1], ref["efinal"])
+
+
+def test_plain_python_plant_that_diverges_stops_like_a_compiled_one() -> None:
+    # math.sin(inf) raises in Python where compiled code returns NaN: the Python path must stop, not crash
+    plant = dataclasses.replace(PLANT, rhs=getattr(PLANT.rhs, "py_func", PLANT.rhs),
+                                measure=getattr(PLANT.measure, "py_func", PLANT.measure), core=None)
+    sc = dataclasses.replace(scenario(duration=0.5), params=PLANT.param_vector({"b1": 1e6, "b2": 1e6}))
+    slow = simulate(plant, ISMC_NOMINAL, sc)
+    assert slow.loop == "python" and not slow.completed and "non-finite" in slow.message
+    if COMPILED:
+        fast = simulate(PLANT, ISMC_NOMINAL, sc)
+        assert len(slow.t) == len(fast.t)
+    res = simulate_batch(plant, ISMC_NOMINAL, sc, sc.params[None, :], onset=0.0)
+    assert res.method == "python" and res.rows[0] == len(slow.t) and np.isnan(res.x_final[0]).all()
 
 
 def test_perturb_seeded_and_bounded() -> None:
@@ -149,7 +175,7 @@ def test_to_table_has_one_row_per_plant() -> None:
 def test_stopped_plants_have_no_final_state_on_any_path() -> None:
     P = np.vstack([PLANT.param_vector(), PLANT.param_vector({"b1": 1e6, "b2": 1e6})])
     sc = scenario(duration=0.3)
-    for method in ("generic", "specialised"):
+    for method in ("generic", "specialised") if COMPILED else ("python",):
         res = simulate_batch(PLANT, RIC_MEASURED, sc, P, onset=0.1, method=method)
         assert res.finite.tolist() == [True, False], method
         assert np.isfinite(res.x_final[0]).all() and np.isnan(res.x_final[1]).all(), method

@@ -348,7 +348,9 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
                      lo, hi, float(onset), float(residual_from), vector, *outs)
             else:
                 loop = compiled_batch_loop() if which == "generic" else batch_loop_py
-                loop(plant.rhs, plant.measure, law.init, law.output, law.deriv, x0, P[s], g, nxc,
+                kernels = (plant.rhs, plant.measure, law.init, law.output, law.deriv) if which == "generic" \
+                    else loops.python_kernels(plant, law)
+                loop(*kernels, x0, P[s], g, nxc,
                      len(law.diagnostics), len(plant.measurements), wtab, rtab, scenario.substeps, h,
                      float(scenario.period), law.needs_ydot, lo, hi, out_idx, float(onset),
                      float(residual_from), *outs)
@@ -369,10 +371,12 @@ def _use_vector_math(plant: Plant, which: str, wanted: bool | str) -> bool:
         raise ConfigError(f"must be 'auto', true or false, got {wanted!r}", "monte_carlo.vector_math")
     if wanted is False:
         return False
-    why = ("" if which == "specialised" else f"the {which} loop has no vector path") or \
-          ("" if plant.core is not None and plant.core.trig is not None
-           else f"plant {plant.name!r} declares no TrigSplit") or \
-          ("" if vecmath.AVAILABLE else vecmath.REASON)
+    if which != "specialised":
+        why = f"the {which} loop has no vector path"
+    elif plant.core is None or plant.core.trig is None:
+        why = f"plant {plant.name!r} declares no TrigSplit"
+    else:
+        why = "" if vecmath.AVAILABLE else vecmath.REASON
     if why and wanted is True:
         raise ConfigError(f"vector math is not available: {why}", "monte_carlo.vector_math")
     return not why

@@ -273,7 +273,7 @@ def render(plant: Plant, law: ControlLaw, sizes: Sizes) -> str:
         return "\n".join(indent + ln for ln in lines)
 
     def ticks(before_check: str, after_check: str, after_clip: str) -> str:
-        """The sampled tick loop shared by ``sampled`` and ``one_plant``; hooks add logging or metrics."""
+        """The tick loop of ``sampled``; the hooks place its logging."""
         return f"""    done = n_rows
     for k in range(n_rows):
         t = k * tc

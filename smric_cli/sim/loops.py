@@ -17,10 +17,10 @@ non-finite at the next row (the rows before are valid and get logged).
 from __future__ import annotations
 
 import math
+import types
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
-
-import types
 
 from plants.kernels import CTRL_DERIV, CTRL_INIT, CTRL_OUTPUT, HAVE_NUMBA, MEASURE, RHS, inline
 
@@ -210,3 +210,33 @@ def __getattr__(name: str) -> object:
 #: The same loops in Python, for any callables.
 sampled_loop_py = _python_variant(_sampled)
 continuous_loop_py = _python_variant(_continuous)
+
+
+if TYPE_CHECKING:  # pragma: no cover
+    from plants.base import Plant
+    from smric_cli.controllers.base import ControlLaw
+
+
+def _nan_on_math_error(kernel: Callable[..., None], n_out: int) -> Callable[..., None]:
+    """``kernel`` whose outputs (its last ``n_out`` arguments) become NaN where Python's math raises.
+
+    Compiled kernels return NaN or inf where ``math.sin(inf)`` or ``math.exp(1e3)`` raise in
+    Python; with this guard a diverging plain-Python plant stops at the same tick, through the
+    loops' finite checks, instead of ending the run with a traceback.
+    """
+    def guarded(*args: Any) -> None:
+        try:
+            kernel(*args)
+        except (ValueError, OverflowError, ZeroDivisionError) as exc:
+            if isinstance(exc, ValueError) and "math domain error" not in str(exc):
+                raise  # a bug in the kernel, not arithmetic
+            for out in args[-n_out:]:
+                out[...] = math.nan
+
+    return guarded
+
+
+def python_kernels(plant: "Plant", law: "ControlLaw") -> tuple[Callable[..., None], ...]:
+    """``(rhs, measure, init, output, deriv)`` for the Python loops, each guarded by :func:`_nan_on_math_error`."""
+    return (_nan_on_math_error(plant.rhs, 1), _nan_on_math_error(plant.measure, 1),
+            _nan_on_math_error(law.init, 1), _nan_on_math_error(law.output, 2), _nan_on_math_error(law.deriv, 1))
