@@ -39,7 +39,7 @@ from plants.kernels import HAVE_NUMBA
 from smric_cli.controllers.base import ControlLaw, LawCore
 from smric_cli.sim import vecmath
 
-VERSION = 5  # bump when the template changes
+VERSION = 6  # bump when the template changes
 #: Plants per ``block`` of the batch loop, a multiple of every SIMD width of :mod:`~smric_cli.sim.vecmath`.
 #: Measured on one core (numerical example, ric-ismc): 16 lanes 24, 64 lanes 31, 256 lanes 23 M
 #: plant-steps/s; fewer lanes leave the per-tick work unamortised, more spill out of L1.
@@ -118,16 +118,14 @@ def _block(plant: Plant, s: Sizes, row_w: Callable[[str], str], ref_k: str, clip
                 f"                for i in range({s.nx}):\n"
                 f"                    XS[i, l] = X[i, l] + {a} * {k}[i, l]")
 
-    metrics = "\n".join(f"""                e = abs(x[{yidx[i]}] - ref[{i}])
-                EFIN[b, {i}] = e
-                if t_log >= onset:
-                    if k < n_rows - 1:
-                        IAE[b, {i}] += e * period
-                        ISE[b, {i}] += e * e * period
-                    if e > EMAX[b, {i}]:
-                        EMAX[b, {i}] = e
-                if t_log >= resid_from and e > ERES[b, {i}]:
-                    ERES[b, {i}] = e""" for i in range(s.ny))
+    # Branch-free per lane, so the lane loop vectorises: a stopped lane (DONE < n_rows) keeps its
+    # values, and outside a window a term adds +0.0 (exact: the sums are >= +0).
+    metrics = "\n".join(f"""            e = abs(X[{yidx[i]}, l] - ref[{i}])
+            MEFIN[{i}, l] = e if live else MEFIN[{i}, l]
+            MIAE[{i}, l] += e * w_int if live else 0.0
+            MISE[{i}, l] += e * e * w_int if live else 0.0
+            MEMAX[{i}, l] = e if live and peak and e > MEMAX[{i}, l] else MEMAX[{i}, l]
+            MERES[{i}, l] = e if live and resid and e > MERES[{i}, l] else MERES[{i}, l]""" for i in range(s.ny))
     na = len(trig.funcs) if trig is not None else 0
     return f"""@_jit
 def block(b0, x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi, onset, resid_from, vector,
@@ -154,13 +152,11 @@ def block(b0, x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi,
         PL[l] = P[b0 + l] if l < nb else P[b0]
         for i in range({s.nx}):
             X[i, l] = x0[i]
-    for l in range(nb):
-        for i in range({s.ny}):
-            IAE[b0 + l, i] = 0.0
-            ISE[b0 + l, i] = 0.0
-            EMAX[b0 + l, i] = 0.0
-            ERES[b0 + l, i] = 0.0
-            EFIN[b0 + l, i] = math.nan
+    MIAE = np.zeros(({s.ny}, LANES))  # the metrics, per lane; written out at the end
+    MISE = np.zeros(({s.ny}, LANES))
+    MEMAX = np.zeros(({s.ny}, LANES))
+    MERES = np.zeros(({s.ny}, LANES))
+    MEFIN = np.full(({s.ny}, LANES), math.nan)
     running = LANES
     for k in range(n_rows):
         t = k * tc
@@ -183,15 +179,18 @@ def block(b0, x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi,
                 DONE[l] = k
                 running -= 1
                 continue
-            if l < nb:
-                b = b0 + l
-{metrics}
             u = {clip}
 {put("U", "u", s.nu, "            ")}
             if not last:
                 dxc = C_DERIV(t, m, ref, xc, g)
                 xc = {_tup("xc[{i}] + tc * dxc[{i}]", s.nxc)}
 {put("XC", "xc", s.nxc, "            ")}
+        w_int = period if t_log >= onset and not last else 0.0  # left Riemann sum: the last tick holds for no time
+        peak = t_log >= onset
+        resid = t_log >= resid_from
+        for l in range(LANES):
+            live = DONE[l] == n_rows
+{metrics}
         if last or running == 0:
             break
         for s in range(substeps):
@@ -218,6 +217,12 @@ def block(b0, x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi,
                 X[i, l] = x0[i]
     for l in range(nb):
         b = b0 + l
+        for i in range({s.ny}):
+            IAE[b, i] = MIAE[i, l]
+            ISE[b, i] = MISE[i, l]
+            EMAX[b, i] = MEMAX[i, l]
+            ERES[b, i] = MERES[i, l]
+            EFIN[b, i] = MEFIN[i, l]
         ROWS[b] = DONE[l]
         ok = DONE[l] == n_rows  # a stopped plant has no final state (as the generic batch reports it)
         for i in range({s.nx}):
