@@ -117,3 +117,20 @@ def test_vector_math_requested_where_impossible_is_one_clear_error() -> None:
         simulate_batch(PLANT, law, _scenario(0.01), P, onset=0.0, vector_math="yes")
     res = simulate_batch(PLANT, law, _scenario(0.01), P, onset=0.0, method="generic")  # auto: quietly libm
     assert not res.vector_math
+
+
+@pytest.mark.skipif(not vecmath.AVAILABLE, reason=f"libmvec not usable here: {vecmath.REASON}")
+def test_two_angles_sin_and_cos_through_the_batch() -> None:
+    from trig_plant import PLANT as TRIG
+
+    law = RIC_ISMC.build({}, {})
+    P = perturb(TRIG, 20, 0.3, seed=2)
+    sc = _scenario(5.0)
+    generic = simulate_batch(TRIG, law, sc, P, onset=4.0, method="generic")
+    exact = simulate_batch(TRIG, law, sc, P, onset=4.0, method="specialised", vector_math=False)
+    vector = simulate_batch(TRIG, law, sc, P, onset=4.0, method="specialised", vector_math=True)
+    nominal = simulate_batch(PLANT, law, sc, P, onset=4.0, vector_math=False)
+    for name in ("iae", "ise", "emax", "eres", "efinal", "x_final", "xc_final", "rows"):
+        np.testing.assert_array_equal(getattr(generic, name), getattr(exact, name), err_msg=name)
+        np.testing.assert_allclose(getattr(vector, name), getattr(exact, name), rtol=1e-9, atol=1e-12, err_msg=name)
+    assert not np.array_equal(nominal.x_final, exact.x_final)  # the cosine term is really there

@@ -87,13 +87,12 @@ def _single(run: Run, out: Path) -> Path:
 
 def _mc_settings(mc: dict[str, Any]) -> dict[str, Any]:
     """The ``[monte_carlo]`` table with defaults filled in, or a ConfigError naming the bad key."""
-    out = {"n": int(number(mc.get("n", 0), "monte_carlo.n", nonneg=True, integer=True)),
-           "uncertainty": number(mc.get("uncertainty", 0.3), "monte_carlo.uncertainty", nonneg=True, below_one=True),
-           "seed": int(number(mc.get("seed", 0), "monte_carlo.seed", nonneg=True, integer=True)),
-           "params": mc.get("params"), "vector_math": mc.get("vector_math", "auto")}
-    if out["vector_math"] not in ("auto", True, False):
-        raise ConfigError(f"must be 'auto', true or false, got {out['vector_math']!r}", "monte_carlo.vector_math")
-    return out
+    from smric_cli.sim.batch import check_vector_math
+
+    return {"n": int(number(mc.get("n", 0), "monte_carlo.n", nonneg=True, integer=True)),
+            "uncertainty": number(mc.get("uncertainty", 0.3), "monte_carlo.uncertainty", nonneg=True, below_one=True),
+            "seed": int(number(mc.get("seed", 0), "monte_carlo.seed", nonneg=True, integer=True)),
+            "params": mc.get("params"), "vector_math": check_vector_math(mc.get("vector_math", "auto"))}
 
 
 def _monte_carlo(run: Run, mc: dict[str, Any], out: Path) -> Path:

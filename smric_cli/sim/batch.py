@@ -363,13 +363,18 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
                        method=which, vector_math=vector, **res)
 
 
+def check_vector_math(value: object) -> bool | str:
+    """``value`` if it is a valid ``vector_math`` setting (``"auto"``, True, False), else a ConfigError."""
+    if value not in ("auto", True, False) or isinstance(value, (int, float)) and not isinstance(value, bool):
+        raise ConfigError(f"must be 'auto', true or false, got {value!r}", "monte_carlo.vector_math")
+    return value  # type: ignore[return-value]
+
+
 def _use_vector_math(plant: Plant, which: str, wanted: bool | str) -> bool:
     """Whether the batch takes the plant's sines and cosines from libmvec (see ``simulate_batch``)."""
     from smric_cli.sim import vecmath
 
-    if wanted not in ("auto", True, False):
-        raise ConfigError(f"must be 'auto', true or false, got {wanted!r}", "monte_carlo.vector_math")
-    if wanted is False:
+    if check_vector_math(wanted) is False:
         return False
     if which != "specialised":
         why = f"the {which} loop has no vector path"

@@ -118,8 +118,8 @@ def _block(plant: Plant, s: Sizes, row_w: Callable[[str], str], ref_k: str, clip
                 f"                for i in range({s.nx}):\n"
                 f"                    XS[i, l] = X[i, l] + {a} * {k}[i, l]")
 
-    # Branch-free per lane, so the lane loop vectorises: a stopped lane (DONE < n_rows) keeps its
-    # values, and outside a window a term adds +0.0 (exact: the sums are >= +0).
+    # Branch-free per lane (selects, no stores under a branch): a stopped lane (DONE < n_rows) keeps
+    # its values, and outside a window a term adds +0.0 (exact: the sums are >= +0).
     metrics = "\n".join(f"""            e = abs(X[{yidx[i]}, l] - ref[{i}])
             MEFIN[{i}, l] = e if live else MEFIN[{i}, l]
             MIAE[{i}, l] += e * w_int if live else 0.0

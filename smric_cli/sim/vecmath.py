@@ -148,6 +148,3 @@ if HAVE_NUMBA:
     vcos = numba.njit(inline="always")(_vcos_py)
 else:  # pragma: no cover - numba absent or SMRIC_NO_JIT=1
     vsin, vcos = _vsin_py, _vcos_py
-
-#: The vector function for each name a plant's :class:`~plants.base.TrigSplit` may use.
-FUNCTIONS = {"sin": vsin, "cos": vcos}
