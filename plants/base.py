@@ -24,22 +24,24 @@ class PlantCore:
 
 @dataclass(frozen=True)
 class TrigSplit:
-    """The plant's ``rhs`` with its sines and cosines taken out, so a batch can vectorise them.
+    """A core with its sines and cosines taken out, so that a batch can vectorise them.
 
-    ``rhs(t, x, u, w, p)`` must equal ``given(t, x, u, w, p, f(args(t, x, p)))`` to the last bit,
-    where ``f`` applies ``funcs[i]`` (``"sin"`` or ``"cos"``) to the ``i``-th argument: write
-    ``rhs`` as exactly that call, so the maths exists once.  The batch loop then evaluates
-    ``args`` for a block of plants, one vector ``sin``/``cos`` call per argument
-    (:mod:`smric_cli.sim.vecmath`), and ``given`` per plant.
+    For a plant's ``rhs(t, x, u, w, p)`` (:attr:`PlantCore.trig`) the core must equal
+    ``given(t, x, u, w, p, f(args(t, x, p)))`` to the last bit, where ``f`` applies ``funcs[i]``
+    (``"sin"`` or ``"cos"``) to the ``i``-th angle; for a law's ``output(t, m, ref, xc, g)``
+    (``LawCore.trig``), ``given(t, m, ref, xc, g, f(args(t, m, ref, xc, g)))``.  Write the core as
+    exactly that call, so the maths exists once.  The batch loop then evaluates ``args`` for a
+    block of plants, makes one vector ``sin``/``cos`` call per angle (:mod:`smric_cli.sim.vecmath`),
+    and evaluates ``given`` per plant.
 
     Attributes
     ----------
     args
-        ``(t, x, p) -> tuple`` of the angles ``rhs`` takes sines or cosines of.
+        The angles the core takes sines or cosines of, as a tuple.
     funcs
         ``"sin"`` or ``"cos"`` for each angle.
     given
-        ``(t, x, u, w, p, values) -> dx``, with ``values[i] = funcs[i](args[i])``.
+        The core with one more argument, ``values``, where ``values[i] = funcs[i](args[i])``.
     """
 
     args: Callable[..., tuple[float, ...]]

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from plants.example import PLANT
 from plants.example.dynamics import rhs_core
-from smric_cli.controllers.example import ISMC, RIC_ISMC
+from smric_cli.controllers.example import ISMC, NDOB_ISMC, NDOBC, RIC_ISMC
 from smric_cli.errors import ConfigError
 from smric_cli.sim import vecmath
 from smric_cli.sim.batch import perturb, simulate_batch
@@ -82,6 +82,22 @@ def test_example_trig_split_is_its_rhs_bit_for_bit(x, u, w, scale) -> None:
     assert split.given.py_func(0.0, x, u, w, p, values) == rhs_core.py_func(0.0, x, u, w, p)
 
 
+LAWS = [NDOBC.build({}, {})] + [spec.build({}, {"switching": sw}) for spec in (NDOB_ISMC, ISMC, RIC_ISMC)
+                                 for sw in ("sgn", "sat", "tanh")] + [ISMC.build({}, {"surface": "nominal"})]
+
+
+@given(m=st.tuples(*[finite] * 6), ref=st.tuples(*[finite] * 6), xc=st.tuples(*[finite] * 4),
+       law=st.sampled_from(LAWS))
+def test_example_law_output_splits_are_their_cores_bit_for_bit(m, ref, xc, law) -> None:
+    core, g = law.core, law.gain_vector
+    xc = xc[:len(law.states)]
+    args = core.trig.args(0.0, m, ref, xc, g)
+    values = tuple(getattr(math, f)(a) for f, a in zip(core.trig.funcs, args))
+    want = core.output(0.0, m, ref, xc, g)
+    got = core.trig.given(0.0, m, ref, xc, g, values)
+    np.testing.assert_array_equal(np.array(got[0] + got[1]), np.array(want[0] + want[1]))  # NaN-aware
+
+
 def test_trig_split_names_checked() -> None:
     from plants.base import TrigSplit
 
@@ -95,8 +111,8 @@ def _scenario(duration: float) -> Scenario:
 
 
 @pytest.mark.skipif(not vecmath.AVAILABLE, reason=f"libmvec not usable here: {vecmath.REASON}")
-@pytest.mark.parametrize("law", [RIC_ISMC.build({}, {}), ISMC.build({}, {"surface": "nominal"})],
-                         ids=["ric-ismc", "ismc-sgn"])
+@pytest.mark.parametrize("law", [RIC_ISMC.build({}, {}), ISMC.build({}, {"surface": "nominal"}),
+                                 NDOB_ISMC.build({}, {})], ids=["ric-ismc", "ismc-sgn", "ndob-ismc"])
 def test_batch_vector_math_agrees_with_libm(law) -> None:
     # 8 s spans the disturbance onset at 4 s; 70 plants fill one block and part of a second
     P = perturb(PLANT, 70, 0.3, seed=5)

@@ -19,6 +19,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from plants.base import TrigSplit
 from smric_cli.errors import ConfigError
 from smric_cli.validate import number
 
@@ -32,12 +33,14 @@ class LawCore:
 
     ``init(m, ref, g) -> xc``, ``output(t, m, ref, xc, g) -> (u, diag)`` and
     ``deriv(t, m, ref, xc, g) -> dxc`` over tuples of floats (``g`` is the gain array); module-level
-    functions compiled with :func:`plants.kernels.inline`.
+    functions compiled with :func:`plants.kernels.inline`.  ``trig`` optionally splits ``output``'s
+    sines and cosines out, for the vectorised batch (:class:`plants.base.TrigSplit`).
     """
 
     init: Callable[..., tuple[float, ...]]
     output: Callable[..., tuple[tuple[float, ...], tuple[float, ...]]]
     deriv: Callable[..., tuple[float, ...]]
+    trig: "TrigSplit | None" = None
 
 
 @dataclass(frozen=True)

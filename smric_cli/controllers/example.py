@@ -13,7 +13,9 @@ reference vector is ``ref = (r1, r2, r1', r2', r1'', r2'')``.
 * ``ric-ismc`` (24)-(25): ``ismc`` plus ``u_est = -eta sigma``.
 
 The maths is written once, in the scalar ``*_core`` functions (the fast path of the simulation
-loops); the array kernels of the generic interface unpack, call them, and pack.
+loops); the array kernels of the generic interface unpack, call them, and pack.  The output cores
+are written as ``*_output_given`` (``sin x1`` and ``cos x1`` passed in, for the vectorised batch:
+:class:`plants.base.TrigSplit`) called at ``math.sin``/``math.cos``.
 
 The derivations are checked in ``tests/test_equivalent_control.py`` against finite differences
 of the plant, not against these formulas.
@@ -26,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from plants.base import TrigSplit
 from plants.kernels import CTRL_DERIV, CTRL_INIT, CTRL_OUTPUT, inline, kernel
 from smric_cli.controllers.base import SWITCHING, ControllerSpec, ControlLaw, LawCore
 from smric_cli.controllers.switching import switch
@@ -44,8 +47,19 @@ def ndob_init_core(m: Vec, ref: Vec, g: np.ndarray) -> Vec:
     return (-g[4] * m[0], -g[4] * m[1], 0.0, 0.0)
 
 
+#: What the output cores take of ``output_trig_args``: the sine and the cosine of ``x1``.
+OUTPUT_TRIG_FUNCS = ("sin", "cos")
+
+
 @inline
-def ndob_output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tuple[Vec, Vec]:
+def output_trig_args(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tuple[float, float]:
+    """The angles of ``sin x1`` and ``cos x1`` in the nominal model (every law here needs both)."""
+    return (m[0], m[0])
+
+
+@inline
+def ndob_output_given(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray, trig: tuple[float, float]) -> tuple[Vec, Vec]:
+    """``ndob_output_core`` with ``trig = (sin x1, cos x1)``."""
     x1 = m[0]
     x2 = m[1]
     x4 = m[3]
@@ -54,8 +68,8 @@ def ndob_output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tupl
     c21 = g[2]
     c20 = g[3]
     f1 = -x1 + x1 * x2 + m[2]
-    f2 = math.sin(x1) + x2 * x2 + x4
-    cx1 = math.cos(x1)
+    f2 = trig[0] + x2 * x2 + x4
+    cx1 = trig[1]
     w1 = xc[0] + g[4] * x1  # w_hat = z + lambda(x)
     w2 = xc[1] + g[4] * x2
     e1 = x1 - ref[0]
@@ -76,6 +90,12 @@ def ndob_output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tupl
     u1 -= g[5] * switch(s1, g[7], g[8])
     u2 -= g[6] * switch(s2, g[7], g[8])
     return (u1, u2), (s1, s2, w1, w2, 0.5 * (s1 * s1 + s2 * s2))
+
+
+@inline
+def ndob_output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tuple[Vec, Vec]:
+    a = output_trig_args(t, m, ref, xc, g)
+    return ndob_output_given(t, m, ref, xc, g, (math.sin(a[0]), math.cos(a[1])))
 
 
 @inline
@@ -101,7 +121,8 @@ def ismc_init_core(m: Vec, ref: Vec, g: np.ndarray) -> Vec:
 
 
 @inline
-def ismc_output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tuple[Vec, Vec]:
+def ismc_output_given(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray, trig: tuple[float, float]) -> tuple[Vec, Vec]:
+    """``ismc_output_core`` with ``trig = (sin x1, cos x1)``."""
     x1 = m[0]
     x2 = m[1]
     x4 = m[3]
@@ -110,7 +131,7 @@ def ismc_output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tupl
     c3 = g[2]
     c4 = g[3]
     f1 = -x1 + x1 * x2 + m[2]
-    f2 = math.sin(x1) + x2 * x2 + x4
+    f2 = trig[0] + x2 * x2 + x4
     if g[12] == 0.0:  # measured error derivative (20)
         ed1 = m[4] - ref[2]
         ed2 = m[5] - ref[3]
@@ -121,12 +142,18 @@ def ismc_output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tupl
     s2 = ed2 + c3 * (x2 - ref[1]) + c4 * xc[1]
     # (22), row 2 as derived (c3 on f2); the trailing reference terms are zero for r = 0.
     ueq1 = (1.0 - x2 - c1) * f1 - x1 * f2 - x4 - c2 * x1 + (ref[4] + c1 * ref[2] + c2 * ref[0])
-    ueq2 = -math.cos(x1) * f1 - (2.0 * x2 + c3) * f2 - c4 * x2 + (ref[5] + c3 * ref[3] + c4 * ref[1])
+    ueq2 = -trig[1] * f1 - (2.0 * x2 + c3) * f2 - c4 * x2 + (ref[5] + c3 * ref[3] + c4 * ref[1])
     est1 = -(g[6] * s1 + g[7] * s2)  # (25); zero for ismc
     est2 = -(g[8] * s1 + g[9] * s2)
     u1 = ueq1 - g[4] * switch(s1, g[10], g[11]) + est1
     u2 = ueq2 - g[5] * switch(s2, g[10], g[11]) + est2
     return (u1, u2), (s1, s2, est1, est2, 0.5 * (s1 * s1 + s2 * s2))
+
+
+@inline
+def ismc_output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tuple[Vec, Vec]:
+    a = output_trig_args(t, m, ref, xc, g)
+    return ismc_output_given(t, m, ref, xc, g, (math.sin(a[0]), math.cos(a[1])))
 
 
 @inline
@@ -199,8 +226,10 @@ def _ismc_deriv(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.
     dxc[1] = v[1]
 
 
-_NDOB_CORE = LawCore(init=ndob_init_core, output=ndob_output_core, deriv=ndob_deriv_core)
-_ISMC_CORE = LawCore(init=ismc_init_core, output=ismc_output_core, deriv=ismc_deriv_core)
+_NDOB_CORE = LawCore(init=ndob_init_core, output=ndob_output_core, deriv=ndob_deriv_core,
+                     trig=TrigSplit(args=output_trig_args, funcs=OUTPUT_TRIG_FUNCS, given=ndob_output_given))
+_ISMC_CORE = LawCore(init=ismc_init_core, output=ismc_output_core, deriv=ismc_deriv_core,
+                     trig=TrigSplit(args=output_trig_args, funcs=OUTPUT_TRIG_FUNCS, given=ismc_output_given))
 
 
 def _build_ndob(name: str, switching: bool) -> Any:

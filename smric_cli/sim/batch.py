@@ -21,7 +21,7 @@ not depend on the chunking or on the thread count.
 Plants and laws with scalar cores (all built-ins) run the generated specialised loop of
 :mod:`smric_cli.sim.codegen` instead, with the cores inlined, several times faster;
 ``simulate_batch`` picks it automatically.  It gives the same numbers to the last bit, except that
-by default (``vector_math="auto"``) a plant that declares its sines and cosines
+by default (``vector_math="auto"``) a plant or a law that declares its sines and cosines
 (:class:`~plants.base.TrigSplit`) has them from libmvec, a few ulp from libm's
 (:mod:`smric_cli.sim.vecmath`); ``vector_math=False`` keeps libm's, and the bits.
 """
@@ -163,7 +163,7 @@ class BatchResult:
     method
         Which loop ran: ``"specialised"``, ``"generic"`` (compiled) or ``"python"``.
     vector_math
-        Whether the plant's sines and cosines came from libmvec (else from libm).
+        Whether the declared sines and cosines came from libmvec (else from libm).
     """
 
     params: np.ndarray
@@ -297,8 +297,8 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
         :func:`smric_cli.sim.engine.choose_loop`).  All give the same numbers to the last bit
         (with ``vector_math=False``).
     vector_math
-        ``"auto"`` (default): on the specialised loop, take the sines and cosines a plant declares
-        (:class:`~plants.base.TrigSplit`) from libmvec when :data:`~smric_cli.sim.vecmath.AVAILABLE`;
+        ``"auto"`` (default): on the specialised loop, take the sines and cosines that plant and
+        law declare (:class:`~plants.base.TrigSplit`) from libmvec when :data:`~smric_cli.sim.vecmath.AVAILABLE`;
         ``False``: libm's, the scalar loops' bits; ``True``: libmvec, or a ``ConfigError`` saying why not.
 
     Returns
@@ -330,7 +330,7 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
 
     which = choose_loop(plant, law, method)
     fast = codegen.loops_for(plant, law).batch if which == "specialised" else None
-    vector = _use_vector_math(plant, which, vector_math)
+    vector = _use_vector_math(plant, law, which, vector_math)
     x0 = np.ascontiguousarray(scenario.x0, dtype=np.float64)
     g = law.gain_vector
     lo = np.array(plant.u_min, dtype=np.float64)
@@ -370,16 +370,16 @@ def check_vector_math(value: object) -> bool | str:
     return value  # type: ignore[return-value]
 
 
-def _use_vector_math(plant: Plant, which: str, wanted: bool | str) -> bool:
-    """Whether the batch takes the plant's sines and cosines from libmvec (see ``simulate_batch``)."""
+def _use_vector_math(plant: Plant, law: ControlLaw, which: str, wanted: bool | str) -> bool:
+    """Whether the batch takes the sines and cosines of plant and law from libmvec (see ``simulate_batch``)."""
     from smric_cli.sim import vecmath
 
     if check_vector_math(wanted) is False:
         return False
     if which != "specialised":
         why = f"the {which} loop has no vector path"
-    elif plant.core is None or plant.core.trig is None:
-        why = f"plant {plant.name!r} declares no TrigSplit"
+    elif (plant.core is None or plant.core.trig is None) and (law.core is None or law.core.trig is None):
+        why = f"neither plant {plant.name!r} nor law {law.name!r} declares a TrigSplit"
     else:
         why = "" if vecmath.AVAILABLE else vecmath.REASON
     if why and wanted is True:

@@ -39,7 +39,7 @@ from plants.kernels import HAVE_NUMBA
 from smric_cli.controllers.base import ControlLaw, LawCore
 from smric_cli.sim import vecmath
 
-VERSION = 6  # bump when the template changes
+VERSION = 7  # bump when the template changes
 #: Plants per ``block`` of the batch loop, a multiple of every SIMD width of :mod:`~smric_cli.sim.vecmath`.
 #: Measured on one core (numerical example, ric-ismc): 16 lanes 24, 64 lanes 31, 256 lanes 23 M
 #: plant-steps/s; fewer lanes leave the per-tick work unamortised, more spill out of L1.
@@ -78,13 +78,14 @@ def _source_stamp(fns: list[Callable[..., Any]]) -> str:
     return h.hexdigest()[:16]
 
 
-def _block(plant: Plant, s: Sizes, row_w: Callable[[str], str], ref_k: str, clip: str,
+def _block(plant: Plant, law: ControlLaw, s: Sizes, row_w: Callable[[str], str], ref_k: str, clip: str,
            fin: Callable[[str, int], str]) -> str:
     """Source of ``block``: ``LANES`` plants side by side, structure of arrays (a column per lane).
 
     Each lane runs exactly the sampled loop's operations in its order; only the place of the
-    numbers in memory differs.  With a :class:`~plants.base.TrigSplit`, every RK stage gathers the
-    lanes' angles into a row and takes their sines/cosines in one vector call (``vector=True``:
+    numbers in memory differs.  With a :class:`~plants.base.TrigSplit` of the plant, every RK stage
+    gathers the lanes' angles into a row and takes their sines/cosines in one vector call; with
+    one of the law, every tick does the same for the law's output (``vector=True``:
     libmvec, a few ulp from libm; ``vector=False``: ``math.sin``/``math.cos``, the same bits as
     :func:`sampled`).  A lane that stops (non-finite control or state) is marked done and its state
     reset to ``x0``, so that it keeps the shared vector calls on their fast paths; it reports nothing more.
@@ -127,6 +128,16 @@ def _block(plant: Plant, s: Sizes, row_w: Callable[[str], str], ref_k: str, clip
             MEMAX[{i}, l] = e if live and peak and e > MEMAX[{i}, l] else MEMAX[{i}, l]
             MERES[{i}, l] = e if live and resid and e > MERES[{i}, l] else MERES[{i}, l]""" for i in range(s.ny))
     na = len(trig.funcs) if trig is not None else 0
+    ltrig = law.core.trig if law.core is not None else None
+    nla = len(ltrig.funcs) if ltrig is not None else 0
+    if ltrig is None:
+        law_args = "            pass"
+        law_out = "C_OUT(t, m, ref, xc, g)"
+    else:
+        law_args = "\n".join(["            a = LAW_TRIG_ARGS(t, m, ref, xc, g)"]
+                              + [f"            CA[{i}, l] = a[{i}]" for i in range(nla)]
+                              + [f"        v{fn}(CA[{i}], CV[{i}], vector)" for i, fn in enumerate(ltrig.funcs)])
+        law_out = f"C_OUT_GIVEN(t, m, ref, xc, g, {lane('CV', nla)})"
     return f"""@_jit
 def block(b0, x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi, onset, resid_from, vector,
           IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF):
@@ -145,8 +156,11 @@ def block(b0, x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi,
     K4 = np.empty(({s.nx}, LANES))
     U = np.zeros(({s.nu}, LANES))
     XC = np.zeros(({s.nxc}, LANES))
-    A = np.zeros(({na}, LANES))
+    M = np.zeros(({s.nm}, LANES))
+    A = np.zeros(({na}, LANES))  # the plant's angles and their sines/cosines
     S = np.zeros(({na}, LANES))
+    CA = np.zeros(({nla}, LANES))  # the law's
+    CV = np.zeros(({nla}, LANES))
     DONE = np.full(LANES, n_rows)
     for l in range(LANES):
         PL[l] = P[b0 + l] if l < nb else P[b0]
@@ -165,16 +179,23 @@ def block(b0, x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi,
         ref = {ref_k}
         w = {row_w('3 * j0')}
         last = k == n_rows - 1
-        for l in range(LANES):
+        for l in range(LANES):  # pass 1: measurements, controller states (and the law's angles)
             if DONE[l] < n_rows:
                 continue
             p = PL[l]
             x = {lane('X', s.nx)}
-            u = {lane('U', s.nu)}
-            dx = RHS(t, x, u, w, p) if needs_ydot else {_tup("0.0", s.nx)}
+            dx = RHS(t, x, {lane('U', s.nu)}, w, p) if needs_ydot else {_tup("0.0", s.nx)}
             m = MEASURE(t, x, dx, p)
+{put("M", "m", s.nm, "            ")}
             xc = C_INIT(m, ref, g) if k == 0 else {lane('XC', s.nxc)}
-            ucmd, diag = C_OUT(t, m, ref, xc, g)
+{put("XC", "xc", s.nxc, "            ")}
+{law_args}
+        for l in range(LANES):  # pass 2: the law
+            if DONE[l] < n_rows:
+                continue
+            m = {lane('M', s.nm)}
+            xc = {lane('XC', s.nxc)}
+            ucmd, diag = {law_out}
             if not ({fin("ucmd", s.nu)}):
                 DONE[l] = k
                 running -= 1
@@ -241,10 +262,12 @@ def render(plant: Plant, law: ControlLaw, sizes: Sizes) -> str:
                       ("C_OUT", lc.output), ("C_DERIV", lc.deriv)):
         module, name = _target(fn)
         imports.append(f"from {module} import {name} as {alias}")
-    if pc.trig is not None:
-        for alias, fn in (("TRIG_ARGS", pc.trig.args), ("RHS_GIVEN", pc.trig.given)):
-            module, name = _target(fn)
-            imports.append(f"from {module} import {name} as {alias}")
+    splits = [("TRIG_ARGS", "RHS_GIVEN", pc.trig), ("LAW_TRIG_ARGS", "C_OUT_GIVEN", lc.trig)]
+    for args_alias, given_alias, split in splits:
+        if split is not None:
+            for alias, fn in ((args_alias, split.args), (given_alias, split.given)):
+                module, name = _target(fn)
+                imports.append(f"from {module} import {name} as {alias}")
     zx = _tup("0.0", s.nx)
     zu = _tup("0.0", s.nu)
     zxc = _tup("0.0", s.nxc)
@@ -333,7 +356,7 @@ def render(plant: Plant, law: ControlLaw, sizes: Sizes) -> str:
     k1x, k1c = zaxpy("h2", "k1")
     k2x, k2c = zaxpy("h2", "k2")
     k3x, k3c = zaxpy("h", "k3")
-    block_src = _block(plant, s, row_w, ref_k, clip, fin)
+    block_src = _block(plant, law, s, row_w, ref_k, clip, fin)
     return f'''"""Generated by smric_cli.sim.codegen (version {VERSION}) for {plant.name} under {law.name}; do not edit."""
 import math
 
@@ -432,8 +455,9 @@ def loops_for(plant: Plant, law: ControlLaw) -> ModuleType:
     sizes = sizes_of(plant, law)
     assert plant.core is not None and law.core is not None
     cores = [plant.core.rhs, plant.core.measure, law.core.init, law.core.output, law.core.deriv, vecmath.vsin]
-    if plant.core.trig is not None:
-        cores += [plant.core.trig.args, plant.core.trig.given]
+    for split in (plant.core.trig, law.core.trig):
+        if split is not None:
+            cores += [split.args, split.given]
     source = render(plant, law, sizes)
     key = hashlib.sha256(f"{VERSION}|{source}|{_source_stamp(cores)}".encode()).hexdigest()[:20]
     if key in _LOADED:
