@@ -315,6 +315,7 @@ def format_lines(r: dict[str, Any]) -> list[str]:
         vec = (f"libmvec {sn['libmvec_ns']:.3g} ns ({sn['vector_width']} lanes)" if sn["vector_available"]
                else f"libmvec unavailable ({sn['vector_reason']})")
         lines.append(f"sines: libm {sn['libm_ns']:.3g} ns, {vec} per sin over {sn['n']} angles")
+    c_us = c.get("per_step_us")  # the same run's C step: a yardstick that drifts with the machine
     for key in ("batch", "batch_1_thread", "batch_libm", "batch_reference", "batch_reference_1_thread",
                 "batch_reference_libm"):
         if key in r:
@@ -323,7 +324,9 @@ def format_lines(r: dict[str, Any]) -> list[str]:
                          f"{b['substeps']} RK4 substeps; {b['n_plants']} plants, {b['duration']:g} s, "
                          f"{b['threads']} thread(s), {b['method']}, {'libmvec' if b['vector_math'] else 'libm'} "
                          f"sines): {b['plant_steps_per_s'] / 1e6:.3g} M "
-                         f"RK4 plant-steps/s, {b['plant_steps_per_s_per_core'] / 1e6:.3g} M/s per core")
+                         f"RK4 plant-steps/s, {b['plant_steps_per_s_per_core'] / 1e6:.3g} M/s per core"
+                         + (f"; a plant-step on one core takes {1e6 / b['plant_steps_per_s_per_core'] / c_us:.3g}x "
+                            "a C trajectory step" if c_us else ""))
     w = r.get("whole_sim")
     if w is not None:
         lines.append(f"whole smric sim: skipped ({w['skipped']})" if "skipped" in w
