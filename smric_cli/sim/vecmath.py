@@ -115,32 +115,27 @@ else:  # pragma: no cover - numba absent or SMRIC_NO_JIT=1
     _sin_w, _cos_w = _sin_1, _cos_1
 
 
-def _vsin_py(src: np.ndarray, dst: np.ndarray, vector: bool) -> None:
-    """``dst[:] = sin(src)``: libmvec when ``vector`` (and :data:`AVAILABLE`), else ``math.sin``."""
-    n = src.shape[0]
-    i = 0
-    if vector:
-        while i + WIDTH <= n:
-            _sin_w(src, dst, i)
-            i += WIDTH
-    while i < n:
-        dst[i] = math.sin(src[i])
-        i += 1
+def _over_array(vector_call: Callable[..., None], scalar: Callable[[float], float]) -> Callable[..., None]:
+    """``apply(src, dst, vector)``: ``dst[:] = f(src)``, by ``vector_call`` on whole vectors when
+    ``vector`` (the tail, and everything when not, by the libm function ``scalar``)."""
+    width = WIDTH
+
+    def apply(src: np.ndarray, dst: np.ndarray, vector: bool) -> None:
+        n = src.shape[0]
+        i = 0
+        if vector:
+            while i + width <= n:
+                vector_call(src, dst, i)
+                i += width
+        while i < n:
+            dst[i] = scalar(src[i])
+            i += 1
+
+    return apply
 
 
-def _vcos_py(src: np.ndarray, dst: np.ndarray, vector: bool) -> None:
-    """``dst[:] = cos(src)``: libmvec when ``vector`` (and :data:`AVAILABLE`), else ``math.cos``."""
-    n = src.shape[0]
-    i = 0
-    if vector:
-        while i + WIDTH <= n:
-            _cos_w(src, dst, i)
-            i += WIDTH
-    while i < n:
-        dst[i] = math.cos(src[i])
-        i += 1
-
-
+_vsin_py = _over_array(_sin_w, math.sin)
+_vcos_py = _over_array(_cos_w, math.cos)
 if HAVE_NUMBA:
     import numba
 
