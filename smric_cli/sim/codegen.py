@@ -15,8 +15,8 @@ The generated module holds three loops with exactly the operation order of the g
 * ``continuous``: control recomputed at every RK4 stage (:func:`simulate_continuous`);
 * ``batch``: the sampled loop for many parameter rows in parallel, with online metrics
   (:func:`smric_cli.sim.batch.simulate_batch`), in blocks of ``LANES`` plants laid out side by
-  side (``block``), so that a plant's sines and cosines, when its core declares them
-  (:class:`~plants.base.TrigSplit`), are taken for a whole block in one vector call.  That is the
+  side (``block``), so that the sines and cosines of plant and law, where their cores declare
+  them (:class:`~plants.base.TrigSplit`), are taken for a whole block in one vector call.  That is the
   one place where the bits may differ: ``vector=True`` uses libmvec (a few ulp from libm, see
   :mod:`~smric_cli.sim.vecmath`); ``vector=False`` gives the sampled loop's bits.
 """
@@ -91,6 +91,9 @@ def _block(plant: Plant, law: ControlLaw, s: Sizes, row_w: Callable[[str], str],
     reset to ``x0``, so that it keeps the shared vector calls on their fast paths; it reports nothing more.
     """
     trig = plant.core.trig if plant.core is not None else None
+    na = len(trig.funcs) if trig is not None else 0
+    ltrig = law.core.trig if law.core is not None else None
+    nla = len(ltrig.funcs) if ltrig is not None else 0
     lane = lambda arr, n: _tup(arr + "[{i}, l]", n)  # noqa: E731
     put = lambda arr, v, n, ind: "\n".join(  # noqa: E731
         f"{ind}{arr}[{i}, l] = {v}[{i}]" for i in range(n)) or f"{ind}pass"
@@ -103,7 +106,6 @@ def _block(plant: Plant, law: ControlLaw, s: Sizes, row_w: Callable[[str], str],
             return (f"{ind}for l in range(LANES):\n"
                     f"{ind}    d = RHS({t}, {lane(src, s.nx)}, {lane('U', s.nu)}, {w}, PL[l])\n"
                     + put(out, "d", s.nx, ind + "    "))
-        na = len(trig.funcs)
         lines = [f"{ind}for l in range(LANES):",
                  f"{ind}    a = TRIG_ARGS({t}, {lane(src, s.nx)}, PL[l])"]
         lines += [f"{ind}    A[{i}, l] = a[{i}]" for i in range(na)]
@@ -127,9 +129,6 @@ def _block(plant: Plant, law: ControlLaw, s: Sizes, row_w: Callable[[str], str],
             MISE[{i}, l] += e * e * w_int if live else 0.0
             MEMAX[{i}, l] = e if live and peak and e > MEMAX[{i}, l] else MEMAX[{i}, l]
             MERES[{i}, l] = e if live and resid and e > MERES[{i}, l] else MERES[{i}, l]""" for i in range(s.ny))
-    na = len(trig.funcs) if trig is not None else 0
-    ltrig = law.core.trig if law.core is not None else None
-    nla = len(ltrig.funcs) if ltrig is not None else 0
     if ltrig is None:
         law_args = "            pass"
         law_out = "C_OUT(t, m, ref, xc, g)"
