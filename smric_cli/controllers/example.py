@@ -58,6 +58,13 @@ def output_trig_args(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tupl
 
 
 @inline
+def output_trig(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tuple[float, float]:
+    """``(sin x1, cos x1)`` from libm: what the output cores pass their ``*_output_given``."""
+    a = output_trig_args(t, m, ref, xc, g)
+    return (math.sin(a[0]), math.cos(a[1]))
+
+
+@inline
 def ndob_output_given(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray, trig: tuple[float, float]) -> tuple[Vec, Vec]:
     """``ndob_output_core`` with ``trig = (sin x1, cos x1)``."""
     x1 = m[0]
@@ -94,8 +101,7 @@ def ndob_output_given(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray, trig: 
 
 @inline
 def ndob_output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tuple[Vec, Vec]:
-    a = output_trig_args(t, m, ref, xc, g)
-    return ndob_output_given(t, m, ref, xc, g, (math.sin(a[0]), math.cos(a[1])))
+    return ndob_output_given(t, m, ref, xc, g, output_trig(t, m, ref, xc, g))
 
 
 @inline
@@ -152,8 +158,7 @@ def ismc_output_given(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray, trig: 
 
 @inline
 def ismc_output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tuple[Vec, Vec]:
-    a = output_trig_args(t, m, ref, xc, g)
-    return ismc_output_given(t, m, ref, xc, g, (math.sin(a[0]), math.cos(a[1])))
+    return ismc_output_given(t, m, ref, xc, g, output_trig(t, m, ref, xc, g))
 
 
 @inline

@@ -348,8 +348,7 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
                      lo, hi, float(onset), float(residual_from), vector, *outs)
             else:
                 loop = compiled_batch_loop() if which == "generic" else batch_loop_py
-                kernels = (plant.rhs, plant.measure, law.init, law.output, law.deriv) if which == "generic" \
-                    else loops.python_kernels(plant, law)
+                kernels = loops.kernels_for(plant, law, which)
                 loop(*kernels, x0, P[s], g, nxc,
                      len(law.diagnostics), len(plant.measurements), wtab, rtab, scenario.substeps, h,
                      float(scenario.period), law.needs_ydot, lo, hi, out_idx, float(onset),
@@ -365,7 +364,7 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
 
 def check_vector_math(value: object) -> bool | str:
     """``value`` if it is a valid ``vector_math`` setting (``"auto"``, True, False), else a ConfigError."""
-    if value not in ("auto", True, False) or isinstance(value, (int, float)) and not isinstance(value, bool):
+    if not (isinstance(value, bool) or value == "auto"):
         raise ConfigError(f"must be 'auto', true or false, got {value!r}", "monte_carlo.vector_math")
     return value  # type: ignore[return-value]
 

@@ -180,8 +180,7 @@ def simulate(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "aut
                 lo, hi, X, M, UC, U, D, XC)
         else:
             run = loops.sampled_loop if which == "generic" else loops.sampled_loop_py
-            kernels = (plant.rhs, plant.measure, law.init, law.output, law.deriv) if which == "generic" \
-                else loops.python_kernels(plant, law)
+            kernels = loops.kernels_for(plant, law, which)
             done = run(*kernels, x0, scenario.params,
                        law.gain_vector, len(law.states), len(law.diagnostics), wtab, rtab,
                        scenario.substeps, h, law.needs_ydot, lo, hi, X, M, UC, U, D, XC)
@@ -212,8 +211,7 @@ def simulate_continuous(plant: Plant, law: ControlLaw, scenario: Scenario, loop:
                                                  law.needs_ydot, z)
         return z
     run = loops.continuous_loop if which == "generic" else loops.continuous_loop_py
-    kernels = (plant.rhs, plant.measure, law.init, law.output, law.deriv) if which == "generic" \
-        else loops.python_kernels(plant, law)
+    kernels = loops.kernels_for(plant, law, which)
     run(*kernels, x0, scenario.params, law.gain_vector,
         len(law.states), len(law.diagnostics), wtab, rtab, n_steps, h, len(plant.measurements),
         len(plant.inputs), law.needs_ydot, z)

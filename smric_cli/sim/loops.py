@@ -236,7 +236,10 @@ def _nan_on_math_error(kernel: Callable[..., None], n_out: int) -> Callable[...,
     return guarded
 
 
-def python_kernels(plant: "Plant", law: "ControlLaw") -> tuple[Callable[..., None], ...]:
-    """``(rhs, measure, init, output, deriv)`` for the Python loops, each guarded by :func:`_nan_on_math_error`."""
+def kernels_for(plant: "Plant", law: "ControlLaw", which: str) -> tuple[Callable[..., None], ...]:
+    """``(rhs, measure, init, output, deriv)`` for the ``generic`` loop, or for the ``python`` one each
+    guarded by :func:`_nan_on_math_error`."""
+    if which == "generic":
+        return (plant.rhs, plant.measure, law.init, law.output, law.deriv)
     return (_nan_on_math_error(plant.rhs, 1), _nan_on_math_error(plant.measure, 1),
             _nan_on_math_error(law.init, 1), _nan_on_math_error(law.output, 2), _nan_on_math_error(law.deriv, 1))

@@ -1,7 +1,7 @@
 """Vector ``sin``/``cos`` over float64 arrays, from glibc's libmvec, callable in numba code.
 
-Why this exists: a Monte Carlo plant-step of the numerical example spends about 70 % of its time
-in scalar ``sin`` (about 12 ns a call here).  llvmlite's LLVM offers no vector math library to its
+Why this exists: with libm, a Monte Carlo plant-step of the numerical example spends most of its
+time in scalar ``sin`` (6-12 ns a call here, ``smric bench sim`` times it).  llvmlite's LLVM offers no vector math library to its
 loop vectoriser (``llvm.sin.v4f64`` is split back into scalar calls), so the batch loop gathers a
 block of plants' angles into an array and calls libmvec's SIMD variants on it directly:
 ``_ZGVeN8v_sin`` (AVX-512, 8 lanes) or ``_ZGVdN4v_sin`` (AVX2, 4 lanes), declared in the IR with
@@ -36,8 +36,6 @@ REASON = ""
 
 def _pick() -> tuple[int, str]:
     """(lanes, ISA letter of the vector function ABI) for this host, or (1, why not)."""
-    if not HAVE_NUMBA:
-        return 1, "numba is not in use"
     import llvmlite.binding as llvm
     from numba.core import config
 
@@ -97,22 +95,22 @@ else:
     REASON = "disabled by SMRIC_NO_VECMATH"
 
 
-def _sin_1(src: np.ndarray, dst: np.ndarray, i: int) -> None:
-    dst[i] = math.sin(src[i])
+def _one_lane(scalar: Callable[[float], float]) -> Callable[..., None]:
+    """The stand-in for a vector call where there is none (WIDTH is 1): the libm function."""
+    def call(src: np.ndarray, dst: np.ndarray, i: int) -> None:
+        dst[i] = scalar(src[i])
 
-
-def _cos_1(src: np.ndarray, dst: np.ndarray, i: int) -> None:
-    dst[i] = math.cos(src[i])
+    return call
 
 
 if AVAILABLE:
     _sin_w, _cos_w = _vector_call("sin"), _vector_call("cos")
-elif HAVE_NUMBA:  # one lane: the same loops, scalar (WIDTH is 1)
+elif HAVE_NUMBA:
     import numba
 
-    _sin_w, _cos_w = numba.njit(inline="always")(_sin_1), numba.njit(inline="always")(_cos_1)
+    _sin_w, _cos_w = (numba.njit(inline="always")(_one_lane(f)) for f in (math.sin, math.cos))
 else:  # pragma: no cover - numba absent or SMRIC_NO_JIT=1
-    _sin_w, _cos_w = _sin_1, _cos_1
+    _sin_w, _cos_w = _one_lane(math.sin), _one_lane(math.cos)
 
 
 def _over_array(vector_call: Callable[..., None], scalar: Callable[[float], float]) -> Callable[..., None]:
