@@ -7,6 +7,8 @@ from typing import Callable
 
 import numpy as np
 
+from smric_cli.kernels.trig import TrigSplit
+
 
 @dataclass(frozen=True)
 class PlantCore:
@@ -14,44 +16,12 @@ class PlantCore:
 
     ``rhs(t, x, u, w, p) -> dx`` and ``measure(t, x, dx, p) -> m`` take and return tuples of
     floats (``p`` is the parameter array).  They must be module-level functions compiled with
-    :func:`plants.kernels.inline` so a generated loop can import and inline them.
+    :func:`smric_cli.kernels.inline` so a generated loop can import and inline them.
     """
 
     rhs: Callable[..., tuple[float, ...]]
     measure: Callable[..., tuple[float, ...]]
     trig: "TrigSplit | None" = None
-
-
-@dataclass(frozen=True)
-class TrigSplit:
-    """A core with its sines and cosines taken out, so that a batch can vectorise them.
-
-    For a plant's ``rhs(t, x, u, w, p)`` (:attr:`PlantCore.trig`) the core must equal
-    ``given(t, x, u, w, p, f(args(t, x, p)))`` to the last bit, where ``f`` applies ``funcs[i]``
-    (``"sin"`` or ``"cos"``) to the ``i``-th angle; for a law's ``output(t, m, ref, xc, g)``
-    (``LawCore.trig``), ``given(t, m, ref, xc, g, f(args(t, m, ref, xc, g)))``.  Write the core as
-    exactly that call, so the maths exists once.  The batch loop then evaluates ``args`` for a
-    block of plants, makes one vector ``sin``/``cos`` call per angle (:mod:`smric_cli.sim.vecmath`),
-    and evaluates ``given`` per plant.
-
-    Attributes
-    ----------
-    args
-        The angles the core takes sines or cosines of, as a tuple.
-    funcs
-        ``"sin"`` or ``"cos"`` for each angle.
-    given
-        The core with one more argument, ``values``, where ``values[i] = funcs[i](args[i])``.
-    """
-
-    args: Callable[..., tuple[float, ...]]
-    funcs: tuple[str, ...]
-    given: Callable[..., tuple[float, ...]]
-
-    def __post_init__(self) -> None:
-        bad = [f for f in self.funcs if f not in ("sin", "cos")]
-        if bad:
-            raise ValueError(f"TrigSplit.funcs: {', '.join(map(repr, bad))} are not 'sin' or 'cos'")
 
 
 @dataclass(frozen=True)
@@ -67,7 +37,7 @@ class Plant:
     params
         Nominal physical parameters, in the order the kernels index them.
     rhs, measure
-        Kernels with the signatures of :mod:`plants.kernels`.
+        Kernels with the signatures of :mod:`smric_cli.kernels`.
     x0
         Default initial state.
     u_min, u_max

@@ -29,7 +29,11 @@ _BUILTIN: dict[str, dict[str, str]] = {
         "ismc": "smric_cli.controllers.example:ISMC",
         "ric-ismc": "smric_cli.controllers.example:RIC_ISMC",
     },
-    "transports": {},
+    "transports": {
+        "sim": "drivers.sim:SimTransport",
+        "can": "drivers.can:CanTransport",
+        "serial": "drivers.serial:SerialTransport",
+    },
 }
 
 _SINGULAR = {"plants": "plant", "controllers": "controller", "transports": "transport"}

@@ -99,7 +99,7 @@ def test_example_law_output_splits_are_their_cores_bit_for_bit(m, ref, xc, law) 
 
 
 def test_trig_split_names_checked() -> None:
-    from plants.base import TrigSplit
+    from smric_cli.kernels import TrigSplit
 
     with pytest.raises(ValueError, match="'tan'"):
         TrigSplit(args=lambda t, x, p: (x[0],), funcs=("tan",), given=lambda *a: a)

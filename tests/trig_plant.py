@@ -12,10 +12,11 @@ import math
 
 import numpy as np
 
-from plants.base import PlantCore, TrigSplit
+from plants.base import PlantCore
+from smric_cli.kernels import TrigSplit
 from plants.example import PLANT as EXAMPLE
 from plants.example.dynamics import measure, measure_core
-from plants.kernels import RHS, inline, kernel
+from smric_cli.kernels import RHS, inline, kernel
 
 Vec = tuple[float, ...]
 

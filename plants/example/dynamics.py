@@ -9,9 +9,9 @@ operation order of ``shared/bench/reference_loop.c`` so that the nominal plant r
 reference bit for bit (a factor 1.0 is exact in IEEE arithmetic).
 
 The maths is written once, in the scalar cores ``rhs_given`` (the right-hand side with
-``sin x1`` passed in, for batches that vectorise the sine: :class:`plants.base.TrigSplit`) and
+``sin x1`` passed in, for batches that vectorise the sine: :class:`smric_cli.kernels.TrigSplit`) and
 ``measure_core``.  ``rhs_core`` is ``rhs_given`` at ``math.sin(x1)``, and the array kernels ``rhs``
-and ``measure`` (the generic interface of :mod:`plants.kernels`) only unpack and pack around them.
+and ``measure`` (the generic interface of :mod:`smric_cli.kernels`) only unpack and pack around them.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from plants.kernels import MEASURE, RHS, inline, kernel
+from smric_cli.kernels import MEASURE, RHS, inline, kernel
 
 #: Parameter names, in kernel order.
 PARAM_NAMES = ("a1", "a2", "a3", "a4", "a5", "a6", "b1", "b2", "kw1", "kw2")

@@ -1,6 +1,7 @@
 """The :class:`~plants.base.Plant` record of the numerical example."""
 
-from plants.base import Plant, PlantCore, TrigSplit
+from plants.base import Plant, PlantCore
+from smric_cli.kernels import TrigSplit
 from plants.example.dynamics import (PARAM_NAMES, TRIG_FUNCS, measure, measure_core, rhs, rhs_core,
                                      rhs_given, trig_args)
 

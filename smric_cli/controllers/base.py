@@ -19,7 +19,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from plants.base import TrigSplit
+from smric_cli.kernels import TrigSplit
 from smric_cli.errors import ConfigError
 from smric_cli.validate import number
 
@@ -33,8 +33,8 @@ class LawCore:
 
     ``init(m, ref, g) -> xc``, ``output(t, m, ref, xc, g) -> (u, diag)`` and
     ``deriv(t, m, ref, xc, g) -> dxc`` over tuples of floats (``g`` is the gain array); module-level
-    functions compiled with :func:`plants.kernels.inline`.  ``trig`` optionally splits ``output``'s
-    sines and cosines out, for the vectorised batch (:class:`plants.base.TrigSplit`).
+    functions compiled with :func:`smric_cli.kernels.inline`.  ``trig`` optionally splits ``output``'s
+    sines and cosines out, for the vectorised batch (:class:`smric_cli.kernels.TrigSplit`).
     """
 
     init: Callable[..., tuple[float, ...]]

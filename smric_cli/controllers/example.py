@@ -15,7 +15,7 @@ reference vector is ``ref = (r1, r2, r1', r2', r1'', r2'')``.
 The maths is written once, in the scalar ``*_core`` functions (the fast path of the simulation
 loops); the array kernels of the generic interface unpack, call them, and pack.  The output cores
 are written as ``*_output_given`` (``sin x1`` and ``cos x1`` passed in, for the vectorised batch:
-:class:`plants.base.TrigSplit`) called at ``math.sin``/``math.cos``.
+:class:`smric_cli.kernels.TrigSplit`) called at ``math.sin``/``math.cos``.
 
 The derivations are checked in ``tests/test_equivalent_control.py`` against finite differences
 of the plant, not against these formulas.
@@ -28,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from plants.base import TrigSplit
-from plants.kernels import CTRL_DERIV, CTRL_INIT, CTRL_OUTPUT, inline, kernel
+from smric_cli.kernels import TrigSplit
+from smric_cli.kernels import CTRL_DERIV, CTRL_INIT, CTRL_OUTPUT, inline, kernel
 from smric_cli.controllers.base import SWITCHING, ControllerSpec, ControlLaw, LawCore
 from smric_cli.controllers.switching import switch
 
@@ -166,7 +166,7 @@ def ismc_deriv_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> Vec:
     return (m[0] - ref[0], m[1] - ref[1])
 
 
-# Array kernels (the generic interface of plants.kernels): unpack, call the core, pack.
+# Array kernels (the generic interface of smric_cli.kernels): unpack, call the core, pack.
 
 
 @inline

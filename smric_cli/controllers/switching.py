@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from plants.kernels import inline
+from smric_cli.kernels import inline
 
 
 @inline

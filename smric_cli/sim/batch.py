@@ -22,7 +22,7 @@ Plants and laws with scalar cores (all built-ins) run the generated specialised 
 :mod:`smric_cli.sim.codegen` instead, with the cores inlined, several times faster;
 ``simulate_batch`` picks it automatically.  It gives the same numbers to the last bit, except that
 by default (``vector_math="auto"``) a plant or a law that declares its sines and cosines
-(:class:`~plants.base.TrigSplit`) has them from libmvec, a few ulp from libm's
+(:class:`~smric_cli.kernels.TrigSplit`) has them from libmvec, a few ulp from libm's
 (:mod:`smric_cli.sim.vecmath`); ``vector_math=False`` keeps libm's, and the bits.
 """
 
@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Callable, Sequence
 import numpy as np
 
 from plants.base import Plant
-from plants.kernels import CTRL_DERIV, CTRL_INIT, CTRL_OUTPUT, HAVE_NUMBA, MEASURE, RHS, inline
+from smric_cli.kernels import CTRL_DERIV, CTRL_INIT, CTRL_OUTPUT, HAVE_NUMBA, MEASURE, RHS, inline
 from smric_cli.controllers.base import ControlLaw
 from smric_cli.errors import ConfigError
 from smric_cli.sim import codegen, loops
@@ -298,7 +298,7 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
         (with ``vector_math=False``).
     vector_math
         ``"auto"`` (default): on the specialised loop, take the sines and cosines that plant and
-        law declare (:class:`~plants.base.TrigSplit`) from libmvec when :data:`~smric_cli.sim.vecmath.AVAILABLE`;
+        law declare (:class:`~smric_cli.kernels.TrigSplit`) from libmvec when :data:`~smric_cli.sim.vecmath.AVAILABLE`;
         ``False``: libm's, the scalar loops' bits; ``True``: libmvec, or a ``ConfigError`` saying why not.
 
     Returns

@@ -16,7 +16,7 @@ The generated module holds three loops with exactly the operation order of the g
 * ``batch``: the sampled loop for many parameter rows in parallel, with online metrics
   (:func:`smric_cli.sim.batch.simulate_batch`), in blocks of ``LANES`` plants laid out side by
   side (``block``), so that the sines and cosines of plant and law, where their cores declare
-  them (:class:`~plants.base.TrigSplit`), are taken for a whole block in one vector call.  That is the
+  them (:class:`~smric_cli.kernels.TrigSplit`), are taken for a whole block in one vector call.  That is the
   one place where the bits may differ: ``vector=True`` uses libmvec (a few ulp from libm, see
   :mod:`~smric_cli.sim.vecmath`); ``vector=False`` gives the sampled loop's bits.
 """
@@ -35,7 +35,7 @@ from types import ModuleType
 from typing import Any, Callable
 
 from plants.base import Plant, PlantCore
-from plants.kernels import HAVE_NUMBA
+from smric_cli.kernels import HAVE_NUMBA
 from smric_cli.controllers.base import ControlLaw, LawCore
 from smric_cli.sim import vecmath
 
@@ -83,7 +83,7 @@ def _block(plant: Plant, law: ControlLaw, s: Sizes, row_w: Callable[[str], str],
     """Source of ``block``: ``LANES`` plants side by side, structure of arrays (a column per lane).
 
     Each lane runs exactly the sampled loop's operations in its order; only the place of the
-    numbers in memory differs.  With a :class:`~plants.base.TrigSplit` of the plant, every RK stage
+    numbers in memory differs.  With a :class:`~smric_cli.kernels.TrigSplit` of the plant, every RK stage
     gathers the lanes' angles into a row and takes their sines/cosines in one vector call; with
     one of the law, every tick does the same for the law's output (``vector=True``:
     libmvec, a few ulp from libm; ``vector=False``: ``math.sin``/``math.cos``, the same bits as

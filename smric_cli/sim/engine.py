@@ -9,7 +9,7 @@ from typing import Sequence
 import numpy as np
 
 from plants.base import Plant
-from plants.kernels import is_compiled
+from smric_cli.kernels import is_compiled
 from smric_cli.controllers.base import ControlLaw
 from smric_cli.errors import ConfigError
 from smric_cli.signals import Signal, table

@@ -6,7 +6,7 @@ hardware does.  ``continuous_loop``: the controller state is integrated with the
 control recomputed at every RK4 stage (the benchmark workload, and an "ideal" reference).
 
 Both take the plant and controller kernels as first-class function arguments with the fixed
-signatures of :mod:`plants.kernels`; all arrays are allocated once, before the loop.
+signatures of :mod:`smric_cli.kernels`; all arrays are allocated once, before the loop.
 Disturbances and references are precomputed tables (they depend on time only).  Row ``3 j + s``
 of a stage table holds step ``j``'s RK4 stage time ``s``: ``t_j``, ``t_j + h/2``, ``t_j + h``.
 
@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
-from plants.kernels import CTRL_DERIV, CTRL_INIT, CTRL_OUTPUT, HAVE_NUMBA, MEASURE, RHS, inline
+from smric_cli.kernels import CTRL_DERIV, CTRL_INIT, CTRL_OUTPUT, HAVE_NUMBA, MEASURE, RHS, inline
 
 if HAVE_NUMBA:
     import numba

@@ -24,7 +24,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from plants.kernels import HAVE_NUMBA
+from smric_cli.kernels import HAVE_NUMBA
 
 #: Lanes of the SIMD variant in use (1 when none is).
 WIDTH = 1
