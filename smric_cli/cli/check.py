@@ -1,7 +1,9 @@
 """``smric check CONFIG``: do the configured gains meet Theorem 1's conditions (44), (45)?
 
-CONFIG is a TOML path or the name of a file shipped in the ``configs`` package (``.toml`` optional).
-Its ``[check]`` table::
+CONFIG is a TOML path or the name of a file shipped in the ``configs`` package (``.toml`` optional),
+of one of two kinds.
+
+A **check config** holds only a ``[check]`` table::
 
     n = 2                  # number of sliding variables
     rho = 25.0             # disturbance magnitude of Assumption 1 (40)
@@ -18,25 +20,50 @@ Its ``[check]`` table::
     Gamma = [4.0, 6.0]
     description = "..."    # optional
 
-Exit status: 0 when every condition holds, 1 when one fails, 2 for a bad config.
+A **run config** (what ``smric sim --config`` takes, e.g. ``configs/example.toml``) is checked for
+the gains it holds for its controller (``--controller`` picks another of its controllers), so no
+one copies gains by hand.  The controller's gains map onto the framework by the Remark 1
+reduction (:data:`REDUCTIONS`; a third-party :class:`~smric_cli.controllers.base.ControllerSpec`
+may carry its own as a ``theorem_terms(gains, options) -> dict`` attribute).  What the gains do not
+say comes from the options, else from an optional ``[check]`` table of the run config (keys
+``rho``, ``beta``, ``sigma0``, ``k1``, ``k2``, ``description``), else:
+
+* ``rho`` (the disturbance bound): required; ``--rho`` gives it;
+* ``beta``: the largest reaching rate (45) certifies for the gains, ``min_i eta2_i / sqrt(n)``
+  (say so in the output; ``--beta`` checks a rate you need);
+* ``sigma0``: 1, so (59) reads "seconds per unit of ||sigma(0)||".
+
+``--rho``, ``--beta`` and ``--sigma0`` also override a check config's values.
+
+Exit status: 0 when every condition holds, 1 when one fails, 2 for a bad config or option.
+
+Everything heavy (scipy's filters and the theorem module) is imported when the check runs, so
+``smric check --help`` answers at once.
 """
 
 from __future__ import annotations
 
 import importlib.resources
+import math
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import click
 
-from smric_cli.controllers.filters import LTIFilter, StaticGain, first_order_q, ric_lead_eta1
 from smric_cli.errors import ConfigError
 from smric_cli.validate import number
-from smric_cli.theorem import TheoremCheck, check_theorem
+
+if TYPE_CHECKING:  # pragma: no cover
+    from smric_cli.controllers.filters import LTIFilter, StaticGain
+    from smric_cli.theorem import TheoremCheck
 
 _REQUIRED = ("n", "rho", "beta", "eta1", "eta2", "sigma0")
 _OPTIONAL = ("k1", "k2", "Lambda", "Gamma", "description")
+#: Keys a run config's [check] table may hold (the gains come from the controller).
+_RUN_CHECK_KEYS = ("rho", "beta", "sigma0", "k1", "k2", "description")
+#: Sections that make a TOML file a run config rather than a check config.
+_RUN_SECTIONS = ("plant", "controller", "controllers", "sim")
 _FILTERS = {"ric-lead": ({"a", "T"}, {"kappa", "method"}),
             "tf": ({"num", "den"}, {"method"}),
             "first-order-q": ({"T"}, set())}
@@ -52,7 +79,7 @@ def load_config(name: str) -> tuple[dict[str, Any], str]:
         res = importlib.resources.files("configs").joinpath(stem)
         if "/" in name or "\\" in name or not res.is_file():
             shipped = sorted(p.name[:-5] for p in importlib.resources.files("configs").iterdir()
-                             if p.name.startswith("check") and p.name.endswith(".toml"))
+                             if p.name.endswith(".toml"))
             raise ConfigError(f"no such file, and no shipped config of that name; shipped: {', '.join(shipped)}",
                               name)
         text, label = res.read_bytes(), f"configs/{stem}"
@@ -83,7 +110,9 @@ def _per_axis(v: Any, where: str, n: int, nonneg: bool = True) -> list[float]:
     return [_number(v, where)]
 
 
-def _eta1(v: Any, where: str, n: int) -> StaticGain | LTIFilter:
+def _eta1(v: Any, where: str, n: int) -> "StaticGain | LTIFilter":
+    from smric_cli.controllers.filters import LTIFilter, StaticGain, first_order_q, ric_lead_eta1
+
     if isinstance(v, list):
         if v and all(isinstance(row, list) for row in v):
             if len(v) != n:
@@ -185,22 +214,192 @@ def parse_check(doc: dict[str, Any], label: str) -> dict[str, Any]:
     return out
 
 
-def run_check(name: str) -> tuple[TheoremCheck, str]:
-    """Load, validate and check CONFIG; returns the result and the config's label."""
+
+# --- run configs: the controller's gains in the framework's terms ---------------------------------
+
+def _ismc_terms(gains: Mapping[str, float], options: Mapping[str, Any], ric: bool) -> dict[str, Any]:
+    """Remark 1 reduction of the example's I-SMC laws (see ``configs/check-example.toml``).
+
+    ``q = y``, ``a_n = I``, ``tau = u``; surface (20) gives ``Lambda = diag(c1, c3)``,
+    ``Gamma = diag(c2, c4)``; the switching gains ``(beta1, beta2)`` are ``eta2``; the RIC's
+    ``u_est = -eta sigma`` (25) is ``eta1 = eta`` (a full static 2 x 2 matrix); plain ``ismc`` has
+    no RIC, so ``eta1 = 0``; ``k1 = k2 = 0``.
+    """
+    eta = ([[gains["eta11"], gains["eta12"]], [gains["eta21"], gains["eta22"]]] if ric
+           else [[0.0, 0.0], [0.0, 0.0]])
+    return {"n": 2, "eta1": eta, "eta2": [gains["beta1"], gains["beta2"]],
+            "Lambda": [gains["c1"], gains["c3"]], "Gamma": [gains["c2"], gains["c4"]], "k1": 0.0, "k2": 0.0}
+
+
+def _not_smric(name: str) -> Callable[[Mapping[str, float], Mapping[str, Any]], dict[str, Any]]:
+    def refuse(gains: Mapping[str, float], options: Mapping[str, Any]) -> dict[str, Any]:
+        raise ConfigError(f"{name} compensates the disturbance with a nonlinear disturbance observer, which "
+                          "Theorem 1 does not cover (it is about the SMRIC law (46)-(49)); checkable here: "
+                          f"{', '.join(n for n, f in REDUCTIONS.items() if not getattr(f, 'refuses', False))}",
+                          "--controller")
+    refuse.refuses = True  # type: ignore[attr-defined]
+    return refuse
+
+
+#: Built-in controller name -> ``(gains, options) -> check_theorem keyword arguments``.
+REDUCTIONS: dict[str, Callable[[Mapping[str, float], Mapping[str, Any]], dict[str, Any]]] = {
+    "ismc": lambda g, o: _ismc_terms(g, o, ric=False),
+    "ric-ismc": lambda g, o: _ismc_terms(g, o, ric=True),
+    "ndobc": _not_smric("ndobc"),
+    "ndob-ismc": _not_smric("ndob-ismc"),
+}
+
+
+def run_config_terms(doc: dict[str, Any], label: str, controller: str | None = None) -> tuple[dict[str, Any],
+                                                                                             list[str], str]:
+    """The keyword arguments of :func:`~smric_cli.theorem.check_theorem` for a run config's gains.
+
+    Returns
+    -------
+    kwargs, notes, controller
+        ``rho``/``beta``/``sigma0`` only where the config's ``[check]`` table gives them; notes to
+        print with the verdict; the controller checked.
+
+    Raises
+    ------
+    ConfigError
+        A malformed config, an unknown controller, a controller Theorem 1 does not cover.
+    """
+    from smric_cli.config import load_controller, validate
+
+    validate(doc, label)
+    name = controller or (doc.get("controller") or {}).get("name")
+    if not name:
+        raise ConfigError("the run config names no controller (controller.name); give --controller", label)
+    where = f"{label}:controllers.{name}" if controller is None else "--controller"
+    try:
+        spec = load_controller(name)
+    except LookupError as exc:  # UnknownNameError: say which flag or key named it
+        raise ConfigError(str(exc), where) from None
+    table = (doc.get("controllers") or {}).get(name) or {}
+    spec.build(table.get("gains"), table.get("options"), where=f"{label}:controllers.{name}")  # validates
+    gains = {**spec.gains, **{k: float(v) for k, v in (table.get("gains") or {}).items()}}
+    options = {**spec.options, **(table.get("options") or {})}
+    reduce = getattr(spec, "theorem_terms", None) or REDUCTIONS.get(name)
+    if reduce is None:
+        raise ConfigError(f"no Theorem 1 reduction is known for controller {name!r}; checkable: "
+                          f"{', '.join(n for n, f in REDUCTIONS.items() if not getattr(f, 'refuses', False))} "
+                          "(or write a check config with a [check] table)", where)
+    terms = dict(reduce(gains, options))
+    notes = [f"gains of {name} from {label} ({', '.join(f'{k} = {v:g}' for k, v in gains.items())})"]
+    if options.get("switching", "sgn") != "sgn":
+        notes.append(f"switching = {options['switching']!r} (boundary layer phi = {options.get('phi')}): Theorem 1 "
+                     "is about sgn; inside the layer the switching term is weaker, so the verdict holds only "
+                     "outside it (ultimate boundedness inside)")
+    check = doc.get("check") or {}
+    if not isinstance(check, dict):
+        raise ConfigError("must be a table", f"{label}:check")
+    extra = sorted(set(check) - set(_RUN_CHECK_KEYS))
+    if extra:
+        raise ConfigError(f"key(s) {', '.join(extra)} do not belong in a run config's [check] table (the gains "
+                          f"come from [controllers.{name}]); allowed: {', '.join(_RUN_CHECK_KEYS)}", f"{label}:check")
+    w = f"{label}:check"
+    for key in ("rho", "beta"):
+        if key in check:
+            terms[key] = _number(check[key], f"{w}.{key}")
+    for key in ("k1", "k2"):
+        if key in check:
+            terms[key] = _number(check[key], f"{w}.{key}", below_one=True)
+    if "sigma0" in check:
+        s0 = check["sigma0"]
+        terms["sigma0"] = (_numbers(s0, f"{w}.sigma0", terms["n"], nonneg=False) if isinstance(s0, list)
+                           else _number(s0, f"{w}.sigma0"))
+    return terms, notes, name
+
+
+def run_check(name: str, *, controller: str | None = None, rho: float | None = None, beta: float | None = None,
+              sigma0: float | None = None) -> tuple["TheoremCheck", str]:
+    """Load, validate and check CONFIG (a check config or a run config).
+
+    Parameters
+    ----------
+    name
+        Path or shipped config name.
+    controller
+        Run configs only: the controller whose gains are checked (default: the config's).
+    rho, beta, sigma0
+        Override the config's values (``--rho``, ``--beta``, ``--sigma0``).
+
+    Returns
+    -------
+    result, label
+        The verdicts (notes say where each number came from) and the config's label.
+    """
+    from smric_cli.theorem import check_theorem
+
+    rho = None if rho is None else number(rho, "--rho", nonneg=True)
+    beta = None if beta is None else number(beta, "--beta", nonneg=True)
+    sigma0 = None if sigma0 is None else number(sigma0, "--sigma0", nonneg=True)
     doc, label = load_config(name)
-    return check_theorem(**parse_check(doc, label)), label
+    notes: list[str] = []
+    if any(section in doc for section in _RUN_SECTIONS):
+        kwargs, notes, law = run_config_terms(doc, label, controller)
+        if rho is not None:
+            kwargs["rho"] = rho
+        if "rho" not in kwargs:
+            raise ConfigError(f"{label} is a run config and has no [check] rho: give the disturbance bound of "
+                              "Assumption 1 with --rho (e.g. --rho 25 for the example's paper disturbances, see "
+                              "configs/check-example.toml)", "--rho")
+        if beta is not None:
+            kwargs["beta"] = beta
+        if "beta" not in kwargs:
+            e2 = min(kwargs["eta2"]) if isinstance(kwargs["eta2"], list) else float(kwargs["eta2"])
+            b = e2 / math.sqrt(kwargs["n"])
+            while b > 0 and b * math.sqrt(kwargs["n"]) > e2:  # rounding must not fail (45) by an ulp
+                b = math.nextafter(b, 0.0)
+            kwargs["beta"] = b
+            notes.append(f"beta = min eta2 / sqrt(n) = {kwargs['beta']:.6g}: the largest reaching rate (45) "
+                         "certifies for these gains (give --beta to check a rate you need)")
+        if sigma0 is not None:
+            kwargs["sigma0"] = sigma0
+        if "sigma0" not in kwargs:
+            kwargs["sigma0"] = 1.0
+            notes.append("sigma0 = 1: the bound (59) is in seconds per unit of ||sigma(0)|| (give --sigma0)")
+    else:
+        if controller is not None:
+            raise ConfigError(f"{label} is a check config (a [check] table with the gains); --controller applies "
+                              "only to run configs", "--controller")
+        kwargs = parse_check(doc, label)
+        kwargs.update({k: v for k, v in (("rho", rho), ("beta", beta), ("sigma0", sigma0)) if v is not None})
+    result = check_theorem(**kwargs)
+    if notes:
+        import dataclasses
+
+        result = dataclasses.replace(result, notes=(*notes, *result.notes))
+    return result, label
 
 
 @click.command("check")
 @click.argument("config")
+@click.option("--controller", default=None, metavar="NAME",
+              help="Run configs: check this controller's gains [default: the config's controller].")
+@click.option("--rho", type=float, default=None,
+              help="Disturbance bound rho of Assumption 1 (40) [default: the config's [check] rho].")
+@click.option("--beta", type=float, default=None,
+              help="Reaching rate of (45) [run configs: the largest the gains certify].")
+@click.option("--sigma0", type=float, default=None,
+              help="||sigma(0)|| for the reaching bound (59) [run configs: 1].")
 @click.pass_context
-def check(ctx: click.Context, config: str) -> None:
+def check(ctx: click.Context, config: str, controller: str | None, rho: float | None, beta: float | None,
+          sigma0: float | None) -> None:
     """Check Theorem 1's conditions (44), (45), Corollary 1 (62) and the reaching bound for CONFIG.
 
-    CONFIG is a TOML file or a shipped config name (e.g. check-ce150-paper).  Exits 1 when a
-    condition fails.
+    CONFIG is a check config (a [check] table: e.g. check-ce150-paper) or a run config (e.g.
+    example, or the file you give `smric sim --config`), whose controller's gains are checked.
+    Exits 1 when a condition fails.
+
+    \b
+    Examples:
+      smric check check-example
+      smric check example --rho 25
+      smric check my-run.toml --controller ismc --rho 2 --beta 1
     """
-    result, label = run_check(config)
+    result, label = run_check(config, controller=controller, rho=rho, beta=beta, sigma0=sigma0)
     click.echo(f"config: {label}")
     click.echo(result.render())
     if not result.ok:

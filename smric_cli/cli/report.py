@@ -9,8 +9,6 @@ from typing import Any
 
 import click
 
-from smric_cli.reports.document import build_report, text_table
-
 
 def _json_safe(v: Any) -> Any:
     """NaN/inf -> null, so the output is strict JSON."""
@@ -43,6 +41,8 @@ def report(runs: tuple[Path, ...], out_dir: Path | None, as_json: bool, fmt: str
     Several RUNS are compared side by side, one column (and one plot line) per run.
     Metric definitions: see the smric_cli.reports.metrics module docstring.
     """
+    from smric_cli.reports.document import build_report, text_table  # numerics only when it runs
+
     # RUNS are not click.Path(exists=True): a bad file must be a LogFileError (one line, exit 2).
     rep = build_report(runs, out_dir, formats=("html", "md") if fmt == "both" else (fmt,),
                        plots=not no_plots, onset=onset, residual_from=residual_from)
