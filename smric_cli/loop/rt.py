@@ -1,0 +1,266 @@
+"""Real-time settings for the loop: each applied when asked and permitted, each reported.
+
+========================  ===============================================================
+setting                   how
+========================  ===============================================================
+``priority``              ``os.sched_setscheduler(0, SCHED_FIFO, priority)`` (1..99)
+``mlock``                 ``mlockall(MCL_CURRENT | MCL_FUTURE)`` through libc (ctypes)
+``cpus``                  ``os.sched_setaffinity(0, cpus)``
+``timer_slack_ns``        ``prctl(PR_SET_TIMERSLACK, ns)`` through libc: how late the kernel
+                          may fire our sleeps' timers (50 µs by default on Linux)
+``spin``                  busy-wait tail before each deadline (:class:`MonotonicClock`)
+``gc``                    ``"freeze"``: ``gc.collect(); gc.freeze()`` then GC off for the
+                          run; ``"off"``: GC off only; ``"on"``: untouched
+========================  ===============================================================
+
+Every setting gives an :class:`RtRecord` ``{asked, took_effect, detail}`` for the run metadata.
+One that is not permitted (no CAP_SYS_NICE, a low RLIMIT_MEMLOCK, a CPU not in the set, a
+non-Linux system) falls back with *one* notice line and the run goes on at normal settings.
+:meth:`RtSession.restore` undoes everything at the end of the run (the CLI process lives on
+after a run in tests and benchmarks).
+
+A priority of SCHED_FIFO keeps the loop from being preempted by ordinary processes; the
+kernel's RT throttling (``sched_rt_runtime_us``, 95 % by default) still leaves the rest of
+the machine some CPU if the loop spins.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import gc
+import os
+import sys
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+from smric_cli.errors import ConfigError
+
+MCL_CURRENT = 1
+MCL_FUTURE = 2
+PR_SET_TIMERSLACK = 29
+PR_GET_TIMERSLACK = 30
+GC_MODES = ("freeze", "off", "on")
+
+
+@dataclass(frozen=True)
+class RtSettings:
+    """What the run asks for (None / False / 0: not asked).
+
+    Attributes
+    ----------
+    priority
+        SCHED_FIFO priority, 1..99.
+    mlock
+        Lock all current and future memory (no page faults in the loop).
+    cpus
+        CPU affinity set.
+    timer_slack_ns
+        Timer slack [ns], >= 1.
+    spin
+        Busy-wait tail before each deadline [s].
+    gc
+        ``"freeze"``, ``"off"`` or ``"on"``.
+    """
+
+    priority: int | None = None
+    mlock: bool = False
+    cpus: tuple[int, ...] | None = None
+    timer_slack_ns: int | None = None
+    spin: float = 0.0
+    gc: str = "freeze"
+
+    def __post_init__(self) -> None:
+        if self.priority is not None and not (isinstance(self.priority, int) and 1 <= self.priority <= 99):
+            raise ConfigError(f"must be an integer 1..99 (SCHED_FIFO), got {self.priority!r}", "rt.priority")
+        if self.cpus is not None and (not self.cpus or any(not isinstance(c, int) or c < 0 for c in self.cpus)):
+            raise ConfigError(f"must be a non-empty list of CPU numbers >= 0, got {self.cpus!r}", "rt.cpus")
+        if self.timer_slack_ns is not None and not (isinstance(self.timer_slack_ns, int) and self.timer_slack_ns >= 1):
+            raise ConfigError(f"must be an integer >= 1 ns, got {self.timer_slack_ns!r}", "rt.timer_slack_ns")
+        if not (isinstance(self.spin, (int, float)) and 0.0 <= self.spin < 1.0):
+            raise ConfigError(f"must be a number of seconds in [0, 1), got {self.spin!r}", "rt.spin")
+        if self.gc not in GC_MODES:
+            raise ConfigError(f"must be one of {', '.join(GC_MODES)}, got {self.gc!r}", "rt.gc")
+
+    @classmethod
+    def from_mapping(cls, table: dict[str, Any]) -> RtSettings:
+        """From a config's ``[rt]`` table (unknown keys are an error)."""
+        known = {"priority", "mlock", "cpus", "timer_slack_ns", "spin", "gc"}
+        extra = set(table) - known
+        if extra:
+            raise ConfigError(f"unknown key(s) {', '.join(sorted(extra))}; known: {', '.join(sorted(known))}", "rt")
+        kw = dict(table)
+        if kw.get("cpus") is not None:
+            kw["cpus"] = tuple(kw["cpus"])
+        return cls(**kw)
+
+
+@dataclass
+class RtRecord:
+    """One setting's outcome, for the run metadata."""
+
+    asked: Any
+    took_effect: bool
+    detail: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"asked": self.asked, "took_effect": self.took_effect, "detail": self.detail}
+
+
+def _libc() -> Any:
+    return ctypes.CDLL(None, use_errno=True)
+
+
+def _check(ret: int, what: str) -> None:
+    if ret != 0:
+        err = ctypes.get_errno()
+        raise OSError(err, f"{what}: {os.strerror(err)}")
+
+
+@dataclass
+class RtOps:
+    """The system calls, as replaceable functions (tests inject failures here)."""
+
+    get_scheduler: Callable[[], tuple[int, int]] = field(
+        default=lambda: (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority))
+    set_scheduler: Callable[[int, int], None] = field(
+        default=lambda policy, prio: os.sched_setscheduler(0, policy, os.sched_param(prio)))
+    mlockall: Callable[[], None] = field(
+        default=lambda: _check(_libc().mlockall(MCL_CURRENT | MCL_FUTURE), "mlockall"))
+    munlockall: Callable[[], None] = field(default=lambda: _check(_libc().munlockall(), "munlockall"))
+    get_affinity: Callable[[], set[int]] = field(default=lambda: set(os.sched_getaffinity(0)))
+    set_affinity: Callable[[Iterable[int]], None] = field(default=lambda cpus: os.sched_setaffinity(0, cpus))
+    get_slack: Callable[[], int] = field(default=lambda: int(_libc().prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)))
+    set_slack: Callable[[int], None] = field(
+        default=lambda ns: _check(_libc().prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0),
+                                  "prctl(PR_SET_TIMERSLACK)"))
+
+
+def _notice(line: str) -> None:
+    print(f"smric: notice: {line}", file=sys.stderr)
+
+
+def _why(exc: BaseException) -> str:
+    return exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc) or type(exc).__name__
+
+
+class RtSession:
+    """Apply :class:`RtSettings` for one run and undo them afterwards.
+
+    Parameters
+    ----------
+    settings
+        What to ask for.
+    ops
+        The system calls (default: the real ones).
+    notice
+        Where the one-line fallback notices go (default: stderr).
+
+    Examples
+    --------
+    >>> with RtSession(RtSettings(gc="off")) as rt:   # doctest: +SKIP
+    ...     run_loop()
+    >>> rt.records["gc"].took_effect                  # doctest: +SKIP
+    True
+    """
+
+    def __init__(self, settings: RtSettings, ops: RtOps | None = None,
+                 notice: Callable[[str], None] = _notice) -> None:
+        self.settings = settings
+        self.ops = ops or RtOps()
+        self.notice = notice
+        self.records: dict[str, RtRecord] = {}
+        self._undo: list[Callable[[], None]] = []
+
+    def apply(self) -> dict[str, RtRecord]:
+        """Apply every asked setting; return the records (also kept in ``records``)."""
+        s, ops = self.settings, self.ops
+        self.records = {
+            "priority": self._try("priority", s.priority, self._priority) if s.priority else
+            RtRecord(None, False, "not asked (normal scheduling)"),
+            "mlock": self._try("mlock", True, self._mlock) if s.mlock else RtRecord(False, False, "not asked"),
+            "cpus": self._try("cpus", list(s.cpus), self._affinity) if s.cpus else
+            RtRecord(None, False, f"not asked (cpus {sorted(ops.get_affinity()) if _has_affinity() else '?'})"),
+            "timer_slack_ns": self._try("timer_slack_ns", s.timer_slack_ns, self._slack) if s.timer_slack_ns
+            else RtRecord(None, False, "not asked"),
+            "spin": RtRecord(s.spin, s.spin > 0, f"busy-wait the last {s.spin * 1e6:.0f} us before each deadline"
+                             if s.spin > 0 else "not asked (sleep only)"),
+            "gc": self._gc(s.gc),
+        }
+        return self.records
+
+    def restore(self) -> None:
+        """Undo what :meth:`apply` did, newest first; never raises."""
+        while self._undo:
+            undo = self._undo.pop()
+            try:
+                undo()
+            except Exception as exc:  # noqa: BLE001 - restoring is best effort, the run is over
+                self.notice(f"could not restore an RT setting: {_why(exc)}")
+
+    def __enter__(self) -> RtSession:
+        self.apply()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.restore()
+
+    def as_metadata(self) -> dict[str, dict[str, Any]]:
+        """The records as plain dicts, for the run log's metadata."""
+        return {name: rec.as_dict() for name, rec in self.records.items()}
+
+    # ------------------------------------------------------------------ each setting
+    def _try(self, name: str, asked: Any, fn: Callable[[], str]) -> RtRecord:
+        try:
+            return RtRecord(asked, True, fn())
+        except (OSError, ValueError, AttributeError, NotImplementedError) as exc:
+            self.notice(f"rt.{name}={asked} not applied ({_why(exc)}); running without it")
+            return RtRecord(asked, False, f"not permitted: {_why(exc)}")
+
+    def _priority(self) -> str:
+        ops, prio = self.ops, self.settings.priority
+        assert prio is not None
+        old = ops.get_scheduler()
+        ops.set_scheduler(os.SCHED_FIFO, prio)
+        self._undo.append(lambda: ops.set_scheduler(*old))
+        return f"SCHED_FIFO priority {prio}"
+
+    def _mlock(self) -> str:
+        self.ops.mlockall()
+        self._undo.append(self.ops.munlockall)
+        return "mlockall(MCL_CURRENT | MCL_FUTURE)"
+
+    def _affinity(self) -> str:
+        ops, cpus = self.ops, self.settings.cpus
+        assert cpus is not None
+        old = ops.get_affinity()
+        ops.set_affinity(cpus)
+        self._undo.append(lambda: ops.set_affinity(old))
+        return f"pinned to CPU(s) {sorted(set(cpus))}"
+
+    def _slack(self) -> str:
+        ops, ns = self.ops, self.settings.timer_slack_ns
+        assert ns is not None
+        old = ops.get_slack()
+        ops.set_slack(ns)
+        self._undo.append(lambda: ops.set_slack(old))
+        return f"timer slack {ns} ns (was {old} ns)"
+
+    def _gc(self, mode: str) -> RtRecord:
+        if mode == "on":
+            return RtRecord("on", False, "not asked (GC runs as usual)")
+        was_enabled = gc.isenabled()
+        detail = "GC off for the run"
+        if mode == "freeze":
+            gc.collect()
+            gc.freeze()  # objects alive now are never scanned again: no long pause from them
+            self._undo.append(gc.unfreeze)
+            detail = "gc.collect(); gc.freeze(); GC off for the run"
+        gc.disable()
+        if was_enabled:
+            self._undo.append(gc.enable)
+        return RtRecord(mode, True, detail)
+
+
+def _has_affinity() -> bool:
+    return hasattr(os, "sched_getaffinity")
