@@ -1,0 +1,177 @@
+"""Test vectors of the serial protocol: ``vectors.json`` beside this module is the spec.
+
+The file was generated once from the Python encoder (``python -m drivers.serial.vectors
+--write``) and is now fixed: the Python and the C implementation are both checked against
+it, and a change of the wire format must change the file (and the protocol version) on purpose.
+
+Three sections:
+
+- ``frames``: a message (type, header fields, payload fields) and its exact bytes before COBS
+  (``raw``) and on the wire (``wire``, COBS + 0x00).
+- ``rejects``: byte streams a decoder must drop, and the counter that must count each.
+- ``exchanges``: scripts for the device state machine: at ``t_us`` feed ``rx`` (host bytes)
+  or make a sample/heartbeat, and expect exactly ``tx`` back, the state and the output.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from cobs import cobs
+
+from drivers.serial.protocol import (
+    Command,
+    Configure,
+    ErrorMsg,
+    Heartbeat,
+    Hello,
+    HelloAck,
+    Message,
+    SampleMsg,
+    crc16,
+    encode,
+    encode_raw,
+)
+
+__all__ = ["VECTORS_PATH", "generate", "load_vectors", "message_fields"]
+
+#: The committed vectors.
+VECTORS_PATH = Path(__file__).with_name("vectors.json")
+
+
+def message_fields(msg: Message) -> list[int | str]:
+    """A message's fields as JSON values (bytes fields as hex strings)."""
+    return [v.hex() if isinstance(v, bytes) else int(v) for v in msg]
+
+
+def _frame(name: str, msg: Message, seq: int, version: int = 1) -> dict[str, Any]:
+    raw = encode_raw(msg.TYPE, seq, msg.pack(), version)
+    return {"name": name, "type": int(msg.TYPE), "version": version, "seq": seq,
+            "fields": message_fields(msg), "payload": msg.pack().hex(), "raw": raw.hex(),
+            "wire": encode(msg, seq, version).hex()}
+
+
+def _frames() -> list[dict[str, Any]]:
+    return [
+        _frame("hello", Hello(1, 0x12345678, b"smric"), 0),
+        _frame("hello_v2", Hello(2, 1, b"future-host"), 0, version=2),
+        _frame("hello_ack", HelloAck(1, 0xCE150001, 4096, 1000), 0),
+        _frame("configure", Configure(1000, 100), 1),
+        _frame("command_zero", Command(0, 0, 0), 2),
+        _frame("command", Command.from_mu(0.56, -0.03, 1.0), 3),
+        _frame("command_min", Command(-32767, -32768, 32767), 0xFFFF),
+        _frame("sample", SampleMsg(1024, -512, 123456789, 3, 0x01), 7),
+        _frame("sample_zeros", SampleMsg(0, 0, 0, 0, 0), 0),
+        _frame("sample_extremes", SampleMsg(-(2**31), 2**31 - 1, 0xFFFFFFFF, 0xFFFF, 0x0F), 0x8000),
+        _frame("heartbeat_host", Heartbeat(0, 0), 42),
+        _frame("heartbeat_device", Heartbeat(2, 250000), 43),
+        _frame("error_version", ErrorMsg(1, 1, b"unsupported protocol version"), 0),
+        _frame("error_watchdog", ErrorMsg(6, 100, b"watchdog"), 9),
+        _frame("error_empty_text", ErrorMsg(4, 5, b""), 10),
+    ]
+
+
+def _rejects() -> list[dict[str, str]]:
+    good = encode_raw(Command.TYPE, 5, Command(1, 2, 3).pack())
+    bad_crc = bytearray(good)
+    bad_crc[-1] ^= 0x01
+    short = encode_raw(Command.TYPE, 5, Command(1, 2, 3).pack()[:4])  # CRC fine, length wrong
+    lying = bytearray(good[:-2])
+    lying[4] = 5  # header says 5 payload bytes, 6 follow (CRC recomputed: only the length lies)
+    lying += crc16(lying).to_bytes(2, "little")
+    unknown = encode_raw(0x42, 5, b"\x01\x02")
+    other_version = encode_raw(Command.TYPE, 5, Command(1, 2, 3).pack(), version=9)
+
+    def w(raw: bytes) -> str:
+        return (cobs.encode(bytes(raw)) + b"\0").hex()
+
+    return [
+        {"name": "bad_crc", "wire": w(bad_crc), "counter": "bad_crc"},
+        {"name": "command_short_payload", "wire": w(short), "counter": "bad_length"},
+        {"name": "length_field_lies", "wire": w(lying), "counter": "bad_length"},
+        {"name": "too_short", "wire": w(b"\x01\x04\x00"), "counter": "bad_length"},
+        {"name": "unknown_type", "wire": w(unknown), "counter": "unknown_type"},
+        {"name": "command_other_version", "wire": w(other_version), "counter": "bad_version"},
+        {"name": "cobs_code_past_end", "wire": "0501020300", "counter": "bad_cobs"},
+        {"name": "oversized", "wire": "ff" * 100 + "00", "counter": "bad_length"},
+    ]
+
+
+def _exchanges() -> list[dict[str, Any]]:
+    from drivers.serial.device import DeviceProtocol
+
+    def run(name: str, steps: list[dict[str, Any]]) -> dict[str, Any]:
+        dev = DeviceProtocol(device_id=0xCE150001, counts_per_rev=4096, sample_rate_hz=1000)
+        out = []
+        for s in steps:
+            s = dict(s)
+            t = s["t_us"]
+            if "rx" in s:
+                tx = dev.receive(bytes.fromhex(s["rx"]), t)
+            elif "sample" in s:
+                tx = dev.sample(*s["sample"], t)
+            elif "heartbeat" in s:
+                tx = dev.heartbeat(t)
+            else:
+                tx = dev.tick(t)
+            s.update(tx=tx.hex(), state=int(dev.state), output=list(dev.cmd if dev.state == 2 else (0, 0, 0)))
+            out.append(s)
+        return {"name": name, "device": {"device_id": 0xCE150001, "counts_per_rev": 4096,
+                                          "sample_rate_hz": 1000}, "steps": out}
+
+    hello = encode(Hello(1, 0x12345678, b"smric"), 0).hex()
+    return [
+        run("session", [
+            {"t_us": 0, "heartbeat": True},
+            {"t_us": 10, "rx": encode(Command(1, 2, 3), 0).hex()},  # before HELLO: not ready
+            {"t_us": 20, "rx": hello},
+            {"t_us": 30, "rx": encode(Configure(1000, 100), 1).hex()},
+            {"t_us": 1000, "sample": [1024, 0, 1]},
+            {"t_us": 1500, "rx": encode(Command.from_mu(0.56, -0.03, 0.0), 2).hex()},
+            {"t_us": 2000, "sample": [1030, -2, 1]},
+            {"t_us": 2100, "rx": encode(Command(9, 9, 9), 2).hex()},  # repeated seq: ignored
+            {"t_us": 2200, "rx": encode(Command(8, 8, 8), 1).hex()},  # stale seq: ignored
+            {"t_us": 2500, "rx": encode(Command(100, 200, 300), 5).hex()},  # skip: applied
+            {"t_us": 50000, "tick": True},
+            {"t_us": 102600, "tick": True},  # 100.1 ms after the last command: watchdog
+            {"t_us": 103000, "sample": [1031, -3, 1]},
+            {"t_us": 103500, "heartbeat": True},
+            {"t_us": 104000, "rx": encode(Command(-100, 0, 0), 6).hex()},  # back to RUNNING
+        ]),
+        run("version_mismatch", [
+            {"t_us": 0, "rx": encode(Hello(2, 1, b"future-host"), 0, version=2).hex()},
+            {"t_us": 10, "rx": encode(Configure(1000, 100), 1).hex()},
+        ]),
+        run("bad_config", [
+            {"t_us": 0, "rx": hello},
+            {"t_us": 10, "rx": encode(Configure(500, 100), 1).hex()},  # faster than 1 kHz
+            {"t_us": 20, "rx": encode(Configure(1000, 0), 2).hex()},
+            {"t_us": 30, "rx": encode(Configure(2000, 250), 3).hex()},
+        ]),
+        run("garbage_then_hello", [
+            {"t_us": 0, "rx": "deadbeef00" + "1234" + "00" + hello},
+        ]),
+    ]
+
+
+def generate() -> dict[str, Any]:
+    """The vectors as the current Python implementation produces them."""
+    return {"protocol_version": 1,
+            "crc": {"algorithm": "CRC-16/CCITT-FALSE", "input": "313233343536373839", "check": 0x29B1},
+            "frames": _frames(), "rejects": _rejects(), "exchanges": _exchanges()}
+
+
+def load_vectors() -> dict[str, Any]:
+    """The committed vectors."""
+    with VECTORS_PATH.open(encoding="utf-8") as fh:
+        return json.load(fh)
+
+
+if __name__ == "__main__":
+    if sys.argv[1:] == ["--write"]:
+        VECTORS_PATH.write_text(json.dumps(generate(), indent=1) + "\n", encoding="utf-8")
+    else:
+        print(json.dumps(generate(), indent=1))
