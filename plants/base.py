@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -22,6 +22,8 @@ class PlantCore:
     rhs: Callable[..., tuple[float, ...]]
     measure: Callable[..., tuple[float, ...]]
     trig: "TrigSplit | None" = None
+    #: ``constrain(x, p) -> x`` after every RK4 step: mechanical stops as inelastic impacts (optional).
+    constrain: Callable[..., tuple[float, ...]] | None = None
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,14 @@ class Plant:
         Which entries of ``x`` are the outputs ``y`` (positions for mechanical plants).
     core
         Optional scalar cores of ``rhs``/``measure``: the fast path of the simulation loops.
+    sensed
+        Indices of the states that physical sensors read (empty: all of them), for the
+        ``encoders`` sensor of :mod:`smric_cli.sensors`.
+    sensor
+        The default ``[sensor]`` table of this plant (empty: the ideal sensor, ``measure``).
+    param_type
+        A ``NamedTuple`` class whose fields are :attr:`params`, in order: the cores then read
+        parameters by name (``p.a_theta``); ``None``: they take the parameter vector.
     """
 
     name: str
@@ -66,6 +76,9 @@ class Plant:
     output_index: tuple[int, ...]
     safe_output: tuple[float, ...] = field(default=())
     core: PlantCore | None = None
+    sensed: tuple[int, ...] = ()
+    sensor: Mapping[str, Any] = field(default_factory=dict)
+    param_type: type | None = None
 
     def __post_init__(self) -> None:
         if not self.safe_output:
@@ -83,3 +96,9 @@ class Plant:
                 raise KeyError(key)
             values[key] = float(value)
         return np.array(list(values.values()), dtype=np.float64)
+
+    def kernel_params(self, vector: np.ndarray) -> Any:
+        """What the cores take for the parameter vector ``vector``: a :attr:`param_type` or the vector."""
+        if self.param_type is None:
+            return np.ascontiguousarray(vector, dtype=np.float64)
+        return self.param_type(*(float(v) for v in vector))

@@ -40,6 +40,7 @@ from plants.base import Plant
 from smric_cli.kernels import CTRL_DERIV, CTRL_INIT, CTRL_OUTPUT, HAVE_NUMBA, MEASURE, RHS, inline
 from smric_cli.controllers.base import ControlLaw
 from smric_cli.errors import ConfigError
+from smric_cli.sensors import SensorModel, build_sensor
 from smric_cli.sim import codegen, loops
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -272,7 +273,8 @@ def default_chunk(n_plants: int) -> int:
 def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: np.ndarray,
                    onset: float, residual_from: float = 8.0,
                    progress: Callable[[int], None] | None = None, chunk: int | None = None,
-                   method: str = "auto", vector_math: bool | str = "auto") -> BatchResult:
+                   method: str = "auto", vector_math: bool | str = "auto",
+                   sensor: "SensorModel | None" = None) -> BatchResult:
     """Run ``law`` on every plant ``params[b]`` with a sampled controller, metrics online.
 
     Parameters
@@ -300,6 +302,9 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
         ``"auto"`` (default): on the specialised loop, take the sines and cosines that plant and
         law declare (:class:`~smric_cli.kernels.TrigSplit`) from libmvec when :data:`~smric_cli.sim.vecmath.AVAILABLE`;
         ``False``: libm's, the scalar loops' bits; ``True``: libmvec, or a ``ConfigError`` saying why not.
+    sensor
+        The measurement model (default: the plant's own); every plant sees the same noise sequence
+        (common random numbers, which makes controllers comparable plant by plant).
 
     Returns
     -------
@@ -329,7 +334,13 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
     XCF = np.zeros((B, nxc))
 
     which = choose_loop(plant, law, method)
-    fast = codegen.loops_for(plant, law).batch if which == "specialised" else None
+    sensor = build_sensor(plant) if sensor is None else sensor
+    if which != "specialised" and sensor.kind != "ideal":
+        raise ConfigError(f"the {sensor.kind} sensor runs only on the specialised loop (scalar cores, numba)",
+                          "sensor.kind")
+    fast = codegen.loops_for(plant, law, sensor).batch if which == "specialised" else None
+    needs_dx = law.needs_ydot if sensor.kind == "ideal" else sensor.needs_dx
+    ntab = sensor.noise_table(n_rows)
     vector = _use_vector_math(plant, law, which, vector_math)
     x0 = np.ascontiguousarray(scenario.x0, dtype=np.float64)
     g = law.gain_vector
@@ -344,8 +355,8 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
             outs = (res["iae"][s], res["ise"][s], res["emax"][s], res["eres"][s], res["efinal"][s],
                     rows[s], XF[s], XCF[s])
             if fast is not None:
-                fast(x0, P[s], g, wtab, rtab, scenario.substeps, h, float(scenario.period), law.needs_ydot,
-                     lo, hi, float(onset), float(residual_from), vector, *outs)
+                fast(x0, P[s], g, sensor.params, wtab, rtab, ntab, scenario.substeps, h, float(scenario.period),
+                     needs_dx, lo, hi, float(onset), float(residual_from), vector, *outs)
             else:
                 loop = compiled_batch_loop() if which == "generic" else batch_loop_py
                 kernels = loops.kernels_for(plant, law, which)

@@ -31,15 +31,18 @@ import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 from types import ModuleType
 from typing import Any, Callable
 
 from plants.base import Plant, PlantCore
 from smric_cli.kernels import HAVE_NUMBA
 from smric_cli.controllers.base import ControlLaw, LawCore
+from smric_cli.sensors.model import SensorModel
 from smric_cli.sim import vecmath
 
-VERSION = 7  # bump when the template changes
+VERSION = 8  # bump when the template changes
 #: Plants per ``block`` of the batch loop, a multiple of every SIMD width of :mod:`~smric_cli.sim.vecmath`.
 #: Measured on one core (numerical example, ric-ismc): 16 lanes 24, 64 lanes 31, 256 lanes 23 M
 #: plant-steps/s; fewer lanes leave the per-tick work unamortised, more spill out of L1.
@@ -56,6 +59,9 @@ class Sizes:
     nxc: int
     nd: int
     ny: int
+    nraw: int = 0   # raw sensor readings
+    nss: int = 0    # sensor host states
+    delay: int = 0  # sensor delay [ticks]
 
 
 def _tup(fmt: str, n: int) -> str:
@@ -78,40 +84,54 @@ def _source_stamp(fns: list[Callable[..., Any]]) -> str:
     return h.hexdigest()[:16]
 
 
-def _block(plant: Plant, law: ControlLaw, s: Sizes, row_w: Callable[[str], str], ref_k: str, clip: str,
-           fin: Callable[[str, int], str]) -> str:
+def _ring(D: int, nraw: int, ind: str, rb: Callable[[str, str], str]) -> str:
+    """Raw readings ``D`` ticks old (the first reading until then), through the ring buffer ``rb``."""
+    if D == 0:
+        return ""
+    load = ", ".join(rb(f"kd % {D + 1}", str(i)) for i in range(nraw))
+    return "\n".join([f"{ind}for i in range({nraw}):",
+                      f"{ind}    {rb(f'k % {D + 1}', 'i')} = raw[i]",
+                      f"{ind}kd = k - {D} if k >= {D} else 0",
+                      f"{ind}raw = ({load},)"])
+
+
+def _block(plant: Plant, law: ControlLaw, sensor: SensorModel, s: Sizes, row_w: Callable[[str], str], ref_k: str,
+           fin: Callable[[str, int], str], prow: Callable[[str], str]) -> str:
     """Source of ``block``: ``LANES`` plants side by side, structure of arrays (a column per lane).
 
-    Each lane runs exactly the sampled loop's operations in its order; only the place of the
-    numbers in memory differs.  With a :class:`~smric_cli.kernels.TrigSplit` of the plant, every RK stage
-    gathers the lanes' angles into a row and takes their sines/cosines in one vector call; with
-    one of the law, every tick does the same for the law's output (``vector=True``:
-    libmvec, a few ulp from libm; ``vector=False``: ``math.sin``/``math.cos``, the same bits as
-    :func:`sampled`).  A lane that stops (non-finite control or state) is marked done and its state
-    reset to ``x0``, so that it keeps the shared vector calls on their fast paths; it reports nothing more.
+    Each lane runs exactly the sampled loop's operations in its order (the sensor, ``LAW_STEP``, the
+    RK4 substeps); only the place of the numbers in memory differs.  With a
+    :class:`~smric_cli.kernels.TrigSplit` of the plant, every RK stage gathers the lanes' angles into a
+    row and takes their sines/cosines in one vector call; with one of the law, every tick does the
+    same for the law's output (``vector=True``: libmvec, a few ulp from libm; ``vector=False``:
+    ``math.sin``/``math.cos``, the same bits as ``sampled``).  A lane that stops (non-finite control
+    or state) is marked done and its state reset to ``x0``, so that it keeps the shared vector calls
+    on their fast paths; it reports nothing more.
     """
     trig = plant.core.trig if plant.core is not None else None
     na = len(trig.funcs) if trig is not None else 0
     ltrig = law.core.trig if law.core is not None else None
     nla = len(ltrig.funcs) if ltrig is not None else 0
+    constrain = plant.core is not None and plant.core.constrain is not None
     lane = lambda arr, n: _tup(arr + "[{i}, l]", n)  # noqa: E731
     put = lambda arr, v, n, ind: "\n".join(  # noqa: E731
         f"{ind}{arr}[{i}, l] = {v}[{i}]" for i in range(n)) or f"{ind}pass"
     yidx = list(plant.output_index)
+    D = s.delay
 
     def stage(t: str, src: str, w: str, out: str) -> str:
         """``out[:, l] = f(t, src[:, l], U[:, l], w, PL[l])`` for every lane."""
         ind = "            "
         if trig is None:
             return (f"{ind}for l in range(LANES):\n"
-                    f"{ind}    d = RHS({t}, {lane(src, s.nx)}, {lane('U', s.nu)}, {w}, PL[l])\n"
+                    f"{ind}    d = RHS({t}, {lane(src, s.nx)}, {lane('U', s.nu)}, {w}, {prow('PL[l]')})\n"
                     + put(out, "d", s.nx, ind + "    "))
         lines = [f"{ind}for l in range(LANES):",
-                 f"{ind}    a = TRIG_ARGS({t}, {lane(src, s.nx)}, PL[l])"]
+                 f"{ind}    a = TRIG_ARGS({t}, {lane(src, s.nx)}, {prow('PL[l]')})"]
         lines += [f"{ind}    A[{i}, l] = a[{i}]" for i in range(na)]
         lines += [f"{ind}v{fn}(A[{i}], S[{i}], vector)" for i, fn in enumerate(trig.funcs)]
         lines += [f"{ind}for l in range(LANES):",
-                  f"{ind}    d = RHS_GIVEN({t}, {lane(src, s.nx)}, {lane('U', s.nu)}, {w}, PL[l], "
+                  f"{ind}    d = RHS_GIVEN({t}, {lane(src, s.nx)}, {lane('U', s.nu)}, {w}, {prow('PL[l]')}, "
                   f"{lane('S', na)})",
                   put(out, "d", s.nx, ind + "    ")]
         return "\n".join(lines)
@@ -121,6 +141,11 @@ def _block(plant: Plant, law: ControlLaw, s: Sizes, row_w: Callable[[str], str],
                 f"                for i in range({s.nx}):\n"
                 f"                    XS[i, l] = X[i, l] + {a} * {k}[i, l]")
 
+    constrain_src = ""
+    if constrain:
+        constrain_src = (f"\n            for l in range(LANES):\n"
+                         f"                x = CONSTRAIN({lane('X', s.nx)}, {prow('PL[l]')})\n"
+                         + put("X", "x", s.nx, "                "))
     # Branch-free per lane (selects, no stores under a branch): a stopped lane (DONE < n_rows) keeps
     # its values, and outside a window a term adds +0.0 (exact: the sums are >= +0).
     metrics = "\n".join(f"""            e = abs(X[{yidx[i]}, l] - ref[{i}])
@@ -131,14 +156,16 @@ def _block(plant: Plant, law: ControlLaw, s: Sizes, row_w: Callable[[str], str],
             MERES[{i}, l] = e if live and resid and e > MERES[{i}, l] else MERES[{i}, l]""" for i in range(s.ny))
     if ltrig is None:
         law_args = "            pass"
-        law_out = "C_OUT(t, m, ref, xc, g)"
+        law_call = "LAW_STEP(k, t, tc, m, ref, xc, g, u_lo, u_hi)"
     else:
         law_args = "\n".join(["            a = LAW_TRIG_ARGS(t, m, ref, xc, g)"]
                               + [f"            CA[{i}, l] = a[{i}]" for i in range(nla)]
                               + [f"        v{fn}(CA[{i}], CV[{i}], vector)" for i, fn in enumerate(ltrig.funcs)])
-        law_out = f"C_OUT_GIVEN(t, m, ref, xc, g, {lane('CV', nla)})"
+        law_call = f"LAW_STEP_GIVEN(k, t, tc, m, ref, xc, g, u_lo, u_hi, {lane('CV', nla)})"
+    ring = _ring(D, s.nraw, "            ", lambda r, i: f"RB[{r}, {i}, l]")
+    rb_alloc = f"\n    RB = np.zeros(({D + 1}, {s.nraw}, LANES))" if D else ""
     return f"""@_jit
-def block(b0, x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi, onset, resid_from, vector,
+def block(b0, x0, P, g, sp, wtab, rtab, ntab, substeps, h, period, needs_dx, u_lo, u_hi, onset, resid_from, vector,
           IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF):
     # Plants b0 .. b0 + nb - 1 in lanes 0 .. nb - 1; spare lanes run a copy of plant b0, unreported.
     n_rows = rtab.shape[0]
@@ -155,7 +182,8 @@ def block(b0, x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi,
     K4 = np.empty(({s.nx}, LANES))
     U = np.zeros(({s.nu}, LANES))
     XC = np.zeros(({s.nxc}, LANES))
-    M = np.zeros(({s.nm}, LANES))
+    SS = np.zeros(({s.nss}, LANES))
+    M = np.zeros(({s.nm}, LANES)){rb_alloc}
     A = np.zeros(({na}, LANES))  # the plant's angles and their sines/cosines
     S = np.zeros(({na}, LANES))
     CA = np.zeros(({nla}, LANES))  # the law's
@@ -177,15 +205,19 @@ def block(b0, x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi,
         j0 = k * substeps
         ref = {ref_k}
         w = {row_w('3 * j0')}
+        nz = {_tup("ntab[k, {i}]", s.nraw)}
         last = k == n_rows - 1
-        for l in range(LANES):  # pass 1: measurements, controller states (and the law's angles)
+        for l in range(LANES):  # pass 1: the sensor, the law's initial state (and the law's angles)
             if DONE[l] < n_rows:
                 continue
-            p = PL[l]
+            p = {prow('PL[l]')}
             x = {lane('X', s.nx)}
-            dx = RHS(t, x, {lane('U', s.nu)}, w, p) if needs_ydot else {_tup("0.0", s.nx)}
-            m = MEASURE(t, x, dx, p)
+            dx = RHS(t, x, {lane('U', s.nu)}, w, p) if needs_dx else {_tup("0.0", s.nx)}
+            raw = SENSE_DEV(t, x, dx, p, nz, sp)
+{ring}
+            m, ss = SENSE_HOST(k, raw, {lane('SS', s.nss)}, tc, sp)
 {put("M", "m", s.nm, "            ")}
+{put("SS", "ss", s.nss, "            ")}
             xc = C_INIT(m, ref, g) if k == 0 else {lane('XC', s.nxc)}
 {put("XC", "xc", s.nxc, "            ")}
 {law_args}
@@ -194,17 +226,14 @@ def block(b0, x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi,
                 continue
             m = {lane('M', s.nm)}
             xc = {lane('XC', s.nxc)}
-            ucmd, diag = {law_out}
+            xc, ucmd, u, diag, xc_next = {law_call}
             if not ({fin("ucmd", s.nu)}):
                 DONE[l] = k
                 running -= 1
                 continue
-            u = {clip}
 {put("U", "u", s.nu, "            ")}
             if not last:
-                dxc = C_DERIV(t, m, ref, xc, g)
-                xc = {_tup("xc[{i}] + tc * dxc[{i}]", s.nxc)}
-{put("XC", "xc", s.nxc, "            ")}
+{put("XC", "xc_next", s.nxc, "                ")}
         w_int = period if t_log >= onset and not last else 0.0  # left Riemann sum: the last tick holds for no time
         peak = t_log >= onset
         resid = t_log >= resid_from
@@ -225,7 +254,7 @@ def block(b0, x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi,
 {stage("ts + h", "XS", row_w("3 * j + 2"), "K4")}
             for l in range(LANES):
                 for i in range({s.nx}):
-                    X[i, l] = X[i, l] + h6 * (K1[i, l] + 2.0 * K2[i, l] + 2.0 * K3[i, l] + K4[i, l])
+                    X[i, l] = X[i, l] + h6 * (K1[i, l] + 2.0 * K2[i, l] + 2.0 * K3[i, l] + K4[i, l]){constrain_src}
         for l in range(LANES):
             if DONE[l] == n_rows:
                 x = {lane('X', s.nx)}
@@ -251,14 +280,61 @@ def block(b0, x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi,
             XCF[b, i] = XC[i, l] if ok else math.nan"""
 
 
-def render(plant: Plant, law: ControlLaw, sizes: Sizes) -> str:
-    """Source of the specialised module for ``plant`` under ``law``."""
+def _sensor_src(plant: Plant, sensor: SensorModel, s: Sizes) -> str:
+    """``SENSE_DEV`` (device side: state to raw readings) and ``SENSE_HOST`` (raw to measurement)."""
+    if sensor.kind == "ideal":
+        return '''@_inline
+def SENSE_DEV(t, x, dx, p, nz, sp):
+    return MEASURE(t, x, dx, p)
+
+
+@_inline
+def SENSE_HOST(k, raw, ss, dt, sp):
+    return raw, ss'''
+    ns = len(sensor.sensed)
+    chans = [f"count(x[{i}] + nz[{c}], sp.q)" for c, i in enumerate(sensor.sensed)]
+    if sensor.differentiator == "ideal":
+        chans += [f"dx[{i}]" for i in plant.output_index]
+    pos = [f"decode(raw[{c}], sp.q)" for c in range(ns)]
+    lines = [f"    pos = ({', '.join(pos)}{',' if ns == 1 else ''})"]
+    for o, c in enumerate(sensor.output_pos):
+        if sensor.differentiator == "filtered":
+            lines.append(f"    v{o} = tustin_derivative(k == 0, pos[{c}], ss[{o}], ss[{s.ny + o}], dt, sp.tau_d)")
+        else:
+            lines.append(f"    v{o} = raw[{ns + o}]")
+    vs = [f"v{o}" for o in range(s.ny)]
+    prev = [f"pos[{c}]" for c in sensor.output_pos]
+    lines.append(f"    return pos + ({', '.join(vs)},), ({', '.join(prev + vs)},)")
+    return f'''@_inline
+def SENSE_DEV(t, x, dx, p, nz, sp):
+    return ({', '.join(chans)}{',' if len(chans) == 1 else ''})
+
+
+@_inline
+def SENSE_HOST(k, raw, ss, dt, sp):
+''' + "\n".join(lines)
+
+
+def render(plant: Plant, law: ControlLaw, sensor: SensorModel, sizes: Sizes) -> str:
+    """Source of the specialised module for ``plant`` under ``law`` measured by ``sensor``.
+
+    The module's building blocks, each written once: ``SENSE_DEV``/``SENSE_HOST`` (the sensor's two
+    halves), ``LAW_STEP`` (law output, saturation, the law's state update over the measured
+    ``dt``), ``TICK`` (= ``SENSE_HOST`` then ``LAW_STEP``: one controller tick) and ``ADVANCE`` (RK4
+    substeps of the plant with the input held).  ``sampled`` (the logged ZOH simulation),
+    ``step`` (one tick from Python, for the real-time loop), ``advance`` and ``device`` (the plant
+    and sensor side of the ``sim`` transport and the emulators) are made of them; ``block``/``batch``
+    (Monte Carlo) run ``LAW_STEP``'s law half with the block's sines taken at once.
+    """
     pc, lc = plant.core, law.core
     assert pc is not None and lc is not None
     s = sizes
     imports = []
-    for alias, fn in (("RHS", pc.rhs), ("MEASURE", pc.measure), ("C_INIT", lc.init),
-                      ("C_OUT", lc.output), ("C_DERIV", lc.deriv)):
+    named = [("RHS", pc.rhs), ("MEASURE", pc.measure), ("C_INIT", lc.init), ("C_OUT", lc.output),
+             ("C_DERIV", lc.deriv)]
+    if pc.constrain is not None:
+        named.append(("CONSTRAIN", pc.constrain))
+    for alias, fn in named:
         module, name = _target(fn)
         imports.append(f"from {module} import {name} as {alias}")
     splits = [("TRIG_ARGS", "RHS_GIVEN", pc.trig), ("LAW_TRIG_ARGS", "C_OUT_GIVEN", lc.trig)]
@@ -270,74 +346,32 @@ def render(plant: Plant, law: ControlLaw, sizes: Sizes) -> str:
     zx = _tup("0.0", s.nx)
     zu = _tup("0.0", s.nu)
     zxc = _tup("0.0", s.nxc)
+    zss = _tup("0.0", s.nss)
     x0 = _tup("x0[{i}]", s.nx)
     row_w = lambda r: _tup("wtab[" + r + ", {i}]", s.nw)  # noqa: E731
     ref_k = _tup("rtab[k, {i}]", s.nr)
     clip = _tup("min(max(ucmd[{i}], u_lo[{i}]), u_hi[{i}])", s.nu)
-    step_xc = _tup("xc[{i}] + tc * dxc[{i}]", s.nxc)
     fin = lambda v, n: " and ".join(f"math.isfinite({v}[{i}])" for i in range(n)) or "True"  # noqa: E731
     axpy = lambda a, k: _tup("x[{i}] + " + a + " * " + k + "[{i}]", s.nx)  # noqa: E731
     rk = _tup("x[{i}] + h6 * (k1[{i}] + 2.0 * k2[{i}] + 2.0 * k3[{i}] + k4[{i}])", s.nx)
-    # continuous: z = (x, xc) handled as two tuples
     zaxpy = lambda a, k: (_tup("x[{i}] + " + a + " * " + k + "x[{i}]", s.nx),  # noqa: E731
                           _tup("xc[{i}] + " + a + " * " + k + "c[{i}]", s.nxc))
     zrk_x = _tup("x[{i}] + h6 * (k1x[{i}] + 2.0 * k2x[{i}] + 2.0 * k3x[{i}] + k4x[{i}])", s.nx)
     zrk_c = _tup("xc[{i}] + h6 * (k1c[{i}] + 2.0 * k2c[{i}] + 2.0 * k3c[{i}] + k4c[{i}])", s.nxc)
     ref_row = lambda r: _tup("rtab[" + r + ", {i}]", s.nr)  # noqa: E731
-    yidx = list(plant.output_index)
+    constrain = "        x = CONSTRAIN(x, p)" if pc.constrain is not None else ""
+    D = s.delay
+    ptype = plant.param_type
+    if ptype is not None:
+        imports.append(f"from {ptype.__module__} import {ptype.__qualname__} as PARAMS")
+    # A plant with a NamedTuple of parameters gets them by name; a row of the Monte Carlo array is
+    # turned into one where it is used (free: the fields stay in registers).
+    prow = (lambda r: r) if ptype is None else (  # noqa: E731
+        lambda r: "PARAMS(" + ", ".join(f"{r}[{i}]" for i in range(len(plant.params))) + ")")
 
-    def substeps(indent: str) -> str:
-        lines = [
-            "for s in range(substeps):",
-            "    j = j0 + s",
-            "    ts = j * h",
-            f"    k1 = RHS(ts, x, u, {row_w('3 * j')}, p)",
-            f"    k2 = RHS(ts + h2, {axpy('h2', 'k1')}, u, {row_w('3 * j + 1')}, p)",
-            f"    k3 = RHS(ts + h2, {axpy('h2', 'k2')}, u, {row_w('3 * j + 1')}, p)",
-            f"    k4 = RHS(ts + h, {axpy('h', 'k3')}, u, {row_w('3 * j + 2')}, p)",
-            f"    x = {rk}",
-        ]
-        return "\n".join(indent + ln for ln in lines)
-
-    def ticks(before_check: str, after_check: str, after_clip: str) -> str:
-        """The tick loop of ``sampled``; the hooks place its logging."""
-        return f"""    done = n_rows
-    for k in range(n_rows):
-        t = k * tc
-        j0 = k * substeps
-        dx = RHS(t, x, u, {row_w('3 * j0')}, p) if needs_ydot else {zx}
-        m = MEASURE(t, x, dx, p)
-        ref = {ref_k}
-        if k == 0:
-            xc = C_INIT(m, ref, g)
-        ucmd, diag = C_OUT(t, m, ref, xc, g)
-{before_check}
-        if not ({fin("ucmd", s.nu)}):
-            done = k
-            break
-{after_check}
-        u = {clip}
-{after_clip}
-        if k == n_rows - 1:
-            break
-        dxc = C_DERIV(t, m, ref, xc, g)
-        xc = {step_xc}
-{substeps("        ")}
-        if not ({fin("x", s.nx)}):
-            done = k + 1
-            break"""
-
-    start = f"""    tc = h * substeps
-    h2 = 0.5 * h
-    h6 = h / 6.0
-    x = {x0}
-    u = {zu}
-    xc = {zxc}"""
-    log_rows = "\n".join(f"""        for i in range({n}):
-            {arr}[k, i] = {v}[i]""" for arr, v, n in (("X", "x", s.nx), ("M", "m", s.nm), ("XC", "xc", s.nxc),
-                                                     ("UC", "ucmd", s.nu), ("D", "diag", s.nd)))
-    log_u = f"""        for i in range({s.nu}):
-            U[k, i] = u[i]"""
+    def log(arr: str, v: str, n: int, off: int = 0, ind: str = "        ", row: str = "k, ") -> str:
+        """``arr[row off + i] = v[i]``, unrolled (numba cannot index an empty tuple, even in ``range(0)``)."""
+        return "\n".join(f"{ind}{arr}[{row}{off + i}] = {v}[{i}]" for i in range(n)) or f"{ind}pass"
 
     def stage(name: str, t: str, xs: str, xcs: str, row: str) -> str:
         return "\n".join([
@@ -352,17 +386,38 @@ def render(plant: Plant, law: ControlLaw, sizes: Sizes) -> str:
             f"        {name}c = C_DERIV({t}, m, ref, sxc, g)",
         ])
 
+    def law_step(name: str, out_call: str, extra: str) -> str:
+        return f'''@_inline
+def {name}(k, t, dt, m, ref, xc, g, u_lo, u_hi{extra}):
+    """The law's half of a tick: initial state at k = 0, output, saturation, state update over dt."""
+    if k == 0:
+        xc = C_INIT(m, ref, g)
+    ucmd, diag = {out_call}
+    u = {clip}
+    dxc = C_DERIV(t, m, ref, xc, g)
+    return xc, ucmd, u, diag, {_tup("xc[{i}] + dt * dxc[{i}]", s.nxc)}'''
+
     k1x, k1c = zaxpy("h2", "k1")
     k2x, k2c = zaxpy("h2", "k2")
     k3x, k3c = zaxpy("h", "k3")
-    block_src = _block(plant, law, s, row_w, ref_k, clip, fin)
-    return f'''"""Generated by smric_cli.sim.codegen (version {VERSION}) for {plant.name} under {law.name}; do not edit."""
+    block_src = _block(plant, law, sensor, s, row_w, ref_k, fin, prow)
+    given = ""
+    if lc.trig is not None:
+        given = "\n\n\n" + law_step("LAW_STEP_GIVEN", "C_OUT_GIVEN(t, m, ref, xc, g, trig)", ", trig")
+    rb_alloc = f"    RB = np.zeros(({D + 1}, {s.nraw}))" if D else ""
+    offs = np.cumsum([0, s.nm, s.nxc, s.nss, s.nu, s.nu])
+    step_out = "\n".join(log("out", v, n, int(o), "    ", "") for v, n, o in
+                         zip(("m", "xc", "ss", "ucmd", "u", "diag"), (s.nm, s.nxc, s.nss, s.nu, s.nu, s.nd), offs))
+    nz_k = _tup("ntab[k, {i}]", s.nraw)
+    return f'''"""Generated by smric_cli.sim.codegen (version {VERSION}) for {plant.name} under {law.name},
+sensor {sensor.signature}; do not edit."""
 import math
 
 import numpy as np
 {"import numba" if HAVE_NUMBA else ""}
 
 {chr(10).join(imports)}
+from smric_cli.sensors.cores import count, decode, tustin_derivative
 from smric_cli.sim.vecmath import vsin, vcos
 
 LANES = {LANES}
@@ -370,19 +425,121 @@ VECMATH_WIDTH = {vecmath.WIDTH}  # the compiled vsin/vcos differ with it: part o
 
 {"_jit = numba.njit(cache=True)" if HAVE_NUMBA else "_jit = lambda f: f"}
 {"_pjit = numba.njit(cache=True, parallel=True)" if HAVE_NUMBA else "_pjit = lambda f: f"}
+{"_inline = numba.njit(cache=True, inline='always')" if HAVE_NUMBA else "_inline = lambda f: f"}
 {"prange = numba.prange" if HAVE_NUMBA else "prange = range"}
 
 
+{_sensor_src(plant, sensor, s)}
+
+
+{law_step("LAW_STEP", "C_OUT(t, m, ref, xc, g)", "")}{given}
+
+
+@_inline
+def TICK(k, t, dt, raw, ref, ss, xc, g, sp, u_lo, u_hi):
+    """One controller tick: raw readings to measurement (sensor host side), then the law."""
+    m, ss = SENSE_HOST(k, raw, ss, dt, sp)
+    xc, ucmd, u, diag, xc_next = LAW_STEP(k, t, dt, m, ref, xc, g, u_lo, u_hi)
+    return m, ss, xc, ucmd, u, diag, xc_next
+
+
+@_inline
+def ADVANCE(j0, r0, x, u, p, wtab, substeps, h):
+    """The plant over one tick: ``substeps`` RK4 steps of ``h`` with ``u`` held (ZOH).
+
+    ``j0`` is the first step's index (its time is ``j0 h``), ``r0`` its row in ``wtab``.
+    """
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    for s in range(substeps):
+        j = j0 + s
+        r = r0 + s
+        ts = j * h
+        k1 = RHS(ts, x, u, {row_w('3 * r')}, p)
+        k2 = RHS(ts + h2, {axpy('h2', 'k1')}, u, {row_w('3 * r + 1')}, p)
+        k3 = RHS(ts + h2, {axpy('h2', 'k2')}, u, {row_w('3 * r + 1')}, p)
+        k4 = RHS(ts + h, {axpy('h', 'k3')}, u, {row_w('3 * r + 2')}, p)
+        x = {rk}
+{constrain}
+    return x
+
+
 @_jit
-def sampled(x0, p, g, wtab, rtab, substeps, h, needs_ydot, u_lo, u_hi, X, M, UC, U, D, XC):
+def sampled(x0, p, g, sp, wtab, rtab, ntab, substeps, h, needs_dx, u_lo, u_hi, X, M, UC, U, D, XC):
+    """The logged ZOH simulation: each tick read -> TICK -> hold u -> ADVANCE."""
     n_rows = X.shape[0]
-{start}
-{ticks(log_rows, "", log_u)}
+    tc = h * substeps
+    x = {x0}
+    u = {zu}
+    xc = {zxc}
+    ss = {zss}
+{rb_alloc}
+    done = n_rows
+    for k in range(n_rows):
+        t = k * tc
+        j0 = k * substeps
+        dx = RHS(t, x, u, {row_w('3 * j0')}, p) if needs_dx else {zx}
+        raw = SENSE_DEV(t, x, dx, p, {nz_k}, sp)
+{_ring(D, s.nraw, "        ", lambda r, i: f"RB[{r}, {i}]")}
+        ref = {ref_k}
+        m, ss, xc, ucmd, u_new, diag, xc_next = TICK(k, t, tc, raw, ref, ss, xc, g, sp, u_lo, u_hi)
+{log("X", "x", s.nx)}
+{log("M", "m", s.nm)}
+{log("XC", "xc", s.nxc)}
+{log("XC", "ss", s.nss, s.nxc)}
+{log("UC", "ucmd", s.nu)}
+{log("D", "diag", s.nd)}
+        if not ({fin("ucmd", s.nu)}):
+            done = k
+            break
+        u = u_new
+{log("U", "u", s.nu)}
+        if k == n_rows - 1:
+            break
+        xc = xc_next
+        x = ADVANCE(j0, j0, x, u, p, wtab, substeps, h)
+        if not ({fin("x", s.nx)}):
+            done = k + 1
+            break
     return done
 
 
 @_jit
+def step(k, t, dt, raw_a, ref_a, st, g, sp, u_lo, u_hi, out):
+    """One TICK from Python (the real-time loop): ``st`` = (law states, sensor states), updated in place;
+    ``out`` = (m, law states used, sensor states, u_cmd, u, diag).  Returns whether u_cmd is finite."""
+    raw = {_tup("raw_a[{i}]", s.nraw)}
+    ref = {_tup("ref_a[{i}]", s.nr)}
+    xc = {_tup("st[{i}]", s.nxc)}
+    ss = {_tup("st[" + str(s.nxc) + " + {i}]", s.nss)}
+    m, ss, xc, ucmd, u, diag, xc_next = TICK(k, t, dt, raw, ref, ss, xc, g, sp, u_lo, u_hi)
+{step_out}
+{log("st", "xc_next", s.nxc, 0, "    ", "")}
+{log("st", "ss", s.nss, s.nxc, "    ", "")}
+    return {fin("ucmd", s.nu)}
+
+
+@_jit
+def advance(j0, r0, x_a, u_a, p, wtab, substeps, h):
+    """ADVANCE from Python: ``x_a`` moves one tick in place; returns whether it stayed finite."""
+    x = ADVANCE(j0, r0, {_tup("x_a[{i}]", s.nx)}, {_tup("u_a[{i}]", s.nu)}, p, wtab, substeps, h)
+{log("x_a", "x", s.nx, 0, "    ", "")}
+    return {fin("x", s.nx)}
+
+
+@_jit
+def device(t, x_a, u_a, p, w_a, nz_a, sp, needs_dx, raw_out):
+    """SENSE_DEV from Python: the raw readings of state ``x_a`` (before any delay) into ``raw_out``."""
+    x = {_tup("x_a[{i}]", s.nx)}
+    dx = RHS(t, x, {_tup("u_a[{i}]", s.nu)}, {_tup("w_a[{i}]", s.nw)}, p) if needs_dx else {zx}
+    raw = SENSE_DEV(t, x, dx, p, {_tup("nz_a[{i}]", s.nraw)}, sp)
+{log("raw_out", "raw", s.nraw, 0, "    ", "")}
+
+
+@_jit
 def continuous(x0, p, g, wtab, rtab, n_steps, h, needs_ydot, z_out):
+    """Controller states integrated with the plant, u recomputed at every RK4 stage (the benchmark form;
+    the ideal sensor only)."""
     x = {x0}
     u = {zu}
     dx = RHS(0.0, x, u, {row_w('0')}, p)
@@ -413,35 +570,96 @@ def continuous(x0, p, g, wtab, rtab, n_steps, h, needs_ydot, z_out):
 
 
 @_pjit
-def batch(x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi, onset, resid_from, vector,
+def batch(x0, P, g, sp, wtab, rtab, ntab, substeps, h, period, needs_dx, u_lo, u_hi, onset, resid_from, vector,
           IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF):
     for blk in prange((P.shape[0] + LANES - 1) // LANES):
-        block(blk * LANES, x0, P, g, wtab, rtab, substeps, h, period, needs_ydot, u_lo, u_hi, onset,
+        block(blk * LANES, x0, P, g, sp, wtab, rtab, ntab, substeps, h, period, needs_dx, u_lo, u_hi, onset,
               resid_from, vector, IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF)
 '''
 
 
-def cache_dir() -> Path:
-    """Where generated modules live: ``$SMRIC_CACHE_DIR``, else ``~/.cache/smric/loops``."""
-    root = os.environ.get("SMRIC_CACHE_DIR")
-    path = Path(root) if root else Path.home() / ".cache" / "smric"
-    path = path / "loops"
+def _owned_private(path: Path) -> bool:
+    """True when ``path`` is a real folder of this user that nobody else can write into."""
     try:
-        path.mkdir(parents=True, exist_ok=True)
-        return path
-    except OSError:  # read-only home: fall back to the temp folder
-        path = Path(tempfile.gettempdir()) / "smric-loops"
-        path.mkdir(parents=True, exist_ok=True)
-        return path
+        st = path.lstat()
+    except OSError:
+        return False
+    import stat
+
+    return stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid() and not st.st_mode & 0o022
+
+
+_NOTICE_GIVEN = False
+
+
+def cache_dir() -> Path:
+    """Where generated modules live: ``$SMRIC_CACHE_DIR``, else ``$XDG_CACHE_HOME/smric`` or ``~/.cache/smric``.
+
+    The folder is created owner-only (0700) and checked before anything in it is imported: it must
+    belong to this user and be writable by nobody else, or a local user could plant code in it.  When
+    it cannot be created or fails the check, the loops are written to a fresh private temporary
+    folder for this process (nothing is cached across runs) and one line says so on stderr.
+    """
+    global _NOTICE_GIVEN
+    root = os.environ.get("SMRIC_CACHE_DIR")
+    base = Path(root) if root else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "smric"
+    path = base / "loops"
+    try:
+        base.mkdir(mode=0o700, parents=True, exist_ok=True)
+        path.mkdir(mode=0o700, exist_ok=True)
+        if _owned_private(base) and _owned_private(path) and os.access(path, os.W_OK):
+            return path
+        why = "it is not a private folder of this user (owner or permissions)"
+    except OSError as exc:
+        why = exc.strerror or str(exc)
+    tmp = _private_tmp()
+    if not _NOTICE_GIVEN:
+        _NOTICE_GIVEN = True
+        print(f"smric: notice: loop cache {path} unusable ({why}); compiling into {tmp} for this run only "
+              "(set SMRIC_CACHE_DIR to a private folder)", file=sys.stderr)
+    return tmp
+
+
+_TMP: Path | None = None
+
+
+def _private_tmp() -> Path:
+    global _TMP
+    if _TMP is None:
+        _TMP = Path(tempfile.mkdtemp(prefix="smric-loops-"))  # 0700, unique: nothing to plant
+    return _TMP
 
 
 _LOADED: dict[str, ModuleType] = {}
+_STAMP: str | None = None
 
 
-def sizes_of(plant: Plant, law: ControlLaw) -> Sizes:
+def package_stamp() -> str:
+    """Hash of every source file of smric's packages (``smric_cli``, ``plants``, ``drivers``).
+
+    Part of every generated module's key: numba does not invalidate a cached loop when a callee
+    changes (numba issue 1833), so any edit anywhere in the package, or an upgrade, makes new loops.
+    """
+    global _STAMP
+    if _STAMP is None:
+        h = hashlib.sha256()
+        for pkg in ("smric_cli", "plants", "drivers"):
+            spec = importlib.util.find_spec(pkg)
+            if spec is None or not spec.submodule_search_locations:
+                continue
+            for root in spec.submodule_search_locations:
+                for f in sorted(Path(root).rglob("*.py")):
+                    h.update(str(f.relative_to(root)).encode())
+                    h.update(f.read_bytes())
+        _STAMP = h.hexdigest()[:16]
+    return _STAMP
+
+
+def sizes_of(plant: Plant, law: ControlLaw, sensor: SensorModel) -> Sizes:
     return Sizes(nx=plant.n_states, nu=len(plant.inputs), nw=len(plant.disturbances),
-                 nm=len(plant.measurements), nr=3 * len(plant.outputs), nxc=len(law.states),
-                 nd=len(law.diagnostics), ny=len(plant.outputs))
+                 nm=len(sensor.measurements), nr=3 * len(plant.outputs), nxc=len(law.states),
+                 nd=len(law.diagnostics), ny=len(plant.outputs), nraw=len(sensor.raw_names),
+                 nss=len(sensor.states), delay=sensor.delay)
 
 
 def available(plant: Plant, law: ControlLaw) -> bool:
@@ -449,22 +667,40 @@ def available(plant: Plant, law: ControlLaw) -> bool:
     return HAVE_NUMBA and isinstance(plant.core, PlantCore) and isinstance(law.core, LawCore)
 
 
-def loops_for(plant: Plant, law: ControlLaw) -> ModuleType:
-    """The generated module for ``plant`` under ``law`` (written once, then imported from cache)."""
-    sizes = sizes_of(plant, law)
+def loops_for(plant: Plant, law: ControlLaw, sensor: SensorModel | None = None) -> ModuleType:
+    """The generated module for ``plant`` under ``law`` measured by ``sensor`` (default: the ideal one).
+
+    Written once into :func:`cache_dir`, then imported from there.  The key covers the rendered
+    source, the cores' own modules (third-party ones included) and :func:`package_stamp`.
+    """
+    if sensor is None:
+        from smric_cli.sensors import build_sensor
+
+        sensor = build_sensor(plant, {})
+    if len(sensor.measurements) != len(plant.measurements) and sensor.kind == "ideal":
+        raise ValueError("the ideal sensor measures what the plant's measure core gives")
+    sizes = sizes_of(plant, law, sensor)
     assert plant.core is not None and law.core is not None
     cores = [plant.core.rhs, plant.core.measure, law.core.init, law.core.output, law.core.deriv, vecmath.vsin]
+    if plant.core.constrain is not None:
+        cores.append(plant.core.constrain)
     for split in (plant.core.trig, law.core.trig):
         if split is not None:
             cores += [split.args, split.given]
-    source = render(plant, law, sizes)
-    key = hashlib.sha256(f"{VERSION}|{source}|{_source_stamp(cores)}".encode()).hexdigest()[:20]
+    source = render(plant, law, sensor, sizes)
+    key = hashlib.sha256(f"{VERSION}|{source}|{_source_stamp(cores)}|{package_stamp()}".encode()).hexdigest()[:20]
     if key in _LOADED:
         return _LOADED[key]
-    path = cache_dir() / f"smric_loop_{key}.py"
+    folder = cache_dir()
+    path = folder / f"smric_loop_{key}.py"
+    if path.exists() and not (path.is_file() and not path.is_symlink() and path.stat().st_uid == os.getuid()
+                              and path.read_text(encoding="utf-8") == source):
+        path.unlink()  # not ours, or not what we would write: never import it
     if not path.is_file():
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(source, encoding="utf-8")
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(source)
         os.replace(tmp, path)  # atomic: concurrent processes never import half a file
     name = f"smric_loop_{key}"
     spec = importlib.util.spec_from_file_location(name, path)

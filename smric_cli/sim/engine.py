@@ -12,6 +12,7 @@ from plants.base import Plant
 from smric_cli.kernels import is_compiled
 from smric_cli.controllers.base import ControlLaw
 from smric_cli.errors import ConfigError
+from smric_cli.sensors import SensorModel, build_sensor
 from smric_cli.signals import Signal, table
 from smric_cli.sim import codegen, loops
 
@@ -71,6 +72,7 @@ class SimResponse:
     plant: Plant
     law: ControlLaw
     scenario: Scenario
+    sensor: SensorModel
     t: np.ndarray
     x: np.ndarray
     m: np.ndarray
@@ -148,14 +150,18 @@ def choose_loop(plant: Plant, law: ControlLaw, loop: str = "auto") -> str:
     return loop
 
 
-def simulate(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "auto") -> SimResponse:
+def simulate(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "auto",
+             sensor: SensorModel | None = None) -> SimResponse:
     """Run ``law`` on ``plant`` for ``scenario`` with a sampled (ZOH) controller.
 
     The plant takes ``scenario.substeps`` RK4 steps of ``period / substeps`` per controller tick;
-    the controller's internal state advances by forward Euler over the period.  Deterministic;
-    the three ``loop`` implementations give the same numbers (see :func:`choose_loop`).
+    the controller's internal state advances by forward Euler over the period.  ``sensor`` (default:
+    the plant's own, :func:`smric_cli.sensors.build_sensor`) turns the state into the law's
+    measurement; its host-side states are logged after the law's.  Deterministic; the ``loop``
+    implementations give the same numbers (see :func:`choose_loop`).
     """
     scenario.check(plant)
+    sensor = build_sensor(plant) if sensor is None else sensor
     if scenario.period <= 0:
         raise ConfigError("a logged simulation needs a controller period > 0 (0 is for benchmarks)",
                           "controller.period")
@@ -164,20 +170,24 @@ def simulate(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "aut
     nu, nx = len(plant.inputs), plant.n_states
     t = np.arange(n_rows) * scenario.period
     X = np.zeros((n_rows, nx))
-    M = np.zeros((n_rows, len(plant.measurements)))
+    M = np.zeros((n_rows, len(sensor.measurements)))
     UC = np.zeros((n_rows, nu))
     U = np.zeros((n_rows, nu))
     D = np.full((n_rows, len(law.diagnostics)), np.nan)
-    XC = np.zeros((n_rows, len(law.states)))
+    XC = np.zeros((n_rows, len(law.states) + len(sensor.states)))
     which = choose_loop(plant, law, loop)
+    if which != "specialised" and sensor.kind != "ideal":
+        raise ConfigError(f"the {sensor.kind} sensor runs only on the specialised loop (scalar cores, numba)",
+                          "sensor.kind")
     lo = np.array(plant.u_min, dtype=np.float64)
     hi = np.array(plant.u_max, dtype=np.float64)
     x0 = np.asarray(scenario.x0, dtype=np.float64)
     with np.errstate(all="ignore"):
         if which == "specialised":
-            done = codegen.loops_for(plant, law).sampled(
-                x0, scenario.params, law.gain_vector, wtab, rtab, scenario.substeps, h, law.needs_ydot,
-                lo, hi, X, M, UC, U, D, XC)
+            needs_dx = law.needs_ydot if sensor.kind == "ideal" else sensor.needs_dx
+            done = codegen.loops_for(plant, law, sensor).sampled(
+                x0, plant.kernel_params(scenario.params), law.gain_vector, sensor.params, wtab, rtab,
+                sensor.noise_table(n_rows), scenario.substeps, h, needs_dx, lo, hi, X, M, UC, U, D, XC)
         else:
             run = loops.sampled_loop if which == "generic" else loops.sampled_loop_py
             kernels = loops.kernels_for(plant, law, which)
@@ -188,7 +198,7 @@ def simulate(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "aut
     message = "" if ok else f"state or control went non-finite at t = {done * scenario.period:.6g} s; " \
                             f"{done} of {n_rows} rows kept"
     keep = slice(0, done)
-    return SimResponse(plant=plant, law=law, scenario=scenario, t=t[keep], x=X[keep], m=M[keep],
+    return SimResponse(plant=plant, law=law, scenario=scenario, sensor=sensor, t=t[keep], x=X[keep], m=M[keep],
                        xc=XC[keep], u_cmd=UC[keep], u=U[keep], diag=D[keep],
                        w=wtab[0:3 * n_steps + 1:3 * scenario.substeps][keep], ref=rtab[keep],
                        completed=ok, message=message, loop=which)
@@ -207,7 +217,7 @@ def simulate_continuous(plant: Plant, law: ControlLaw, scenario: Scenario, loop:
     x0 = np.asarray(scenario.x0, dtype=np.float64)
     which = choose_loop(plant, law, loop)
     if which == "specialised":
-        codegen.loops_for(plant, law).continuous(x0, scenario.params, law.gain_vector, wtab, rtab, n_steps, h,
+        codegen.loops_for(plant, law).continuous(x0, plant.kernel_params(scenario.params), law.gain_vector, wtab, rtab, n_steps, h,
                                                  law.needs_ydot, z)
         return z
     run = loops.continuous_loop if which == "generic" else loops.continuous_loop_py
