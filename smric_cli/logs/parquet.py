@@ -1,19 +1,15 @@
-"""Write and read smric run logs (Parquet, zstd).
+"""Write and read smric logs (Parquet, zstd): the offline simulation's side of the one log writer.
 
-Columns: ``t``, ``tick``, ``lateness``, ``compute_time``, ``ref_<out>``, ``y_<out>``, ``x_<state>``,
-``m_<measurement>``, ``xc_<controller state>``, ``u_cmd_<in>``, ``u_<in>``, ``w_<disturbance>``,
-the controller's diagnostics by name (``sigma*``, ``dhat*``, ``V``) and ``fault`` (bit flags, see
-:data:`FAULTS`).  Schema metadata key ``smric`` holds JSON: the resolved config, plant,
-controller, transport, versions and host.  Files are written to a temporary name and renamed, so
-a reader never sees half a file.
+:func:`write_run` turns a :class:`~smric_cli.sim.engine.SimResponse` into the columns of
+:func:`smric_cli.logs.schema.log_schema` (units in the field metadata, the JSON metadata block of
+:func:`smric_cli.logs.schema.metadata`) and writes them through the same atomic finalisation as a
+real-time run's journal (:func:`smric_cli.logs.files.write_parquet`).  :func:`read_run` reads any
+smric log: a Parquet file of either, of format 1 or 2, or a journal (``.arrows``) of a run that is
+still going or crashed (its complete batches).
 """
 
 from __future__ import annotations
 
-import json
-import os
-import platform
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -21,37 +17,21 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from smric_cli import __version__
 from smric_cli.errors import LogFileError
+from smric_cli.logs.files import IPC_MAGIC, NotAStreamError, read_stream, write_parquet
+from smric_cli.logs.journal import LogWriteError
+from smric_cli.logs.schema import (FAULTS, FORMAT, META_KEY, READABLE_FORMATS, dumps, host, loads, log_schema,
+                                   metadata, versions)
 
-#: Fault bit flags of the ``fault`` column.
-FAULTS = {"non_finite": 1, "overrun": 2, "stale_sensor": 4, "limit": 8}
-META_KEY = b"smric"
-FORMAT = 1
-
-
-def versions() -> dict[str, str]:
-    """Versions of smric and the libraries that shape its numbers."""
-    import numba
-    import scipy
-
-    return {"smric": __version__, "python": sys.version.split()[0], "numpy": np.__version__,
-            "scipy": scipy.__version__, "numba": numba.__version__, "pyarrow": pa.__version__}
+__all__ = ["FAULTS", "FORMAT", "META_KEY", "host", "read_run", "response_table", "run_metadata", "versions",
+           "write_run", "write_table"]
 
 
-def host() -> dict[str, str]:
-    return {"os": platform.platform(), "machine": platform.machine(), "cpus": str(os.cpu_count())}
-
-
-def response_table(resp: Any) -> pa.Table:
-    """The per-tick columns of a :class:`~smric_cli.sim.engine.SimResponse`."""
+def _response_columns(resp: Any) -> tuple[dict[str, np.ndarray], int]:
     plant, law = resp.plant, resp.law
     n = len(resp.t)
     ny = len(plant.outputs)
-    cols: dict[str, Any] = {
-        "t": resp.t, "tick": np.arange(n, dtype=np.int64),
-        "lateness": np.full(n, np.nan), "compute_time": np.full(n, np.nan),
-    }
+    cols: dict[str, np.ndarray] = {"t": resp.t, "tick": np.arange(n, dtype=np.float64)}
     families = (  # (column prefix, signal names, values with one column per name)
         ("ref_", plant.outputs, resp.ref[:, :ny]), ("y_", plant.outputs, resp.y),
         ("ref_dot_", plant.outputs, resp.ref[:, ny:2 * ny]), ("x_", plant.states, resp.x),
@@ -62,61 +42,29 @@ def response_table(resp: Any) -> pa.Table:
     for prefix, names, values in families:
         for i, name in enumerate(names):
             cols[f"{prefix}{name}"] = values[:, i]
-    fault = np.zeros(n, dtype=np.int32)
+    fault = np.zeros(n)
     if not resp.completed and n:
-        fault[-1] |= FAULTS["non_finite"]
+        fault[-1] = FAULTS["non_finite"]
     cols["fault"] = fault
-    return pa.table({k: _column(v) for k, v in cols.items()})
-
-
-_ARROW_TYPES = {np.dtype(np.float64): pa.float64(), np.dtype(np.int64): pa.int64(), np.dtype(np.int32): pa.int32()}
-
-
-def _column(values: np.ndarray) -> pa.Array:
-    """Zero-copy Arrow column from a numpy array.
-
-    ``pa.array(ndarray)`` imports pandas (0.3 s) to check for pandas input; building from the
-    buffer does not, which keeps a whole ``smric sim`` under its 2 s budget.
-    """
-    arr = np.ascontiguousarray(values)
-    return pa.Array.from_buffers(_ARROW_TYPES[arr.dtype], len(arr), [None, pa.py_buffer(arr)])
+    return cols, n
 
 
 def run_metadata(resp: Any, config: dict[str, Any], report: dict[str, Any]) -> dict[str, Any]:
-    plant, law = resp.plant, resp.law
-    return {
-        "format": FORMAT,
-        "plant": {"name": plant.name, "outputs": list(plant.outputs), "inputs": list(plant.inputs),
-                  "states": list(plant.states), "disturbances": list(plant.disturbances),
-                  "measurements": list(plant.measurements),
-                  "params": dict(zip(plant.params, map(float, resp.scenario.params)))},
-        "controller": {"name": law.name, "gains": law.gains, "states": list(law.states),
-                       "diagnostics": list(law.diagnostics), "estimates": law.estimates,
-                       "period": resp.scenario.period},
-        "transport": "offline-sim",
-        "sim": {"duration": resp.scenario.duration, "substeps": resp.scenario.substeps,
-                "step": resp.scenario.period / resp.scenario.substeps, "compiled": resp.compiled,
-                "loop": resp.loop,
-                "integrator": "rk4, controller ZOH, forward-Euler controller states"},
-        "report": report,
-        "completed": resp.completed,
-        "message": resp.message,
-        "config": config,
-        "seed": config.get("seed"),
-        "versions": versions(),
-        "host": host(),
-    }
+    """The metadata block of an offline simulation's log."""
+    sc = resp.scenario
+    return metadata(resp.plant, resp.law, config, params=sc.params, period=sc.period, kind="sim",
+                    transport="offline-sim", report=report, completed=resp.completed, message=resp.message,
+                    sim={"duration": sc.duration, "substeps": sc.substeps, "step": sc.period / sc.substeps,
+                         "compiled": resp.compiled, "loop": resp.loop,
+                         "integrator": "rk4, controller ZOH, forward-Euler controller states"})
 
 
-def write_table(table: pa.Table, meta: dict[str, Any], path: str | Path) -> Path:
-    """Write ``table`` with ``meta`` to ``path`` (zstd) via a temporary file and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    table = table.replace_schema_metadata({META_KEY: json.dumps(meta, default=float).encode()})
-    tmp = path.with_name(f".{path.name}.tmp")
-    pq.write_table(table, tmp, compression="zstd")
-    os.replace(tmp, path)
-    return path
+def response_table(resp: Any, meta: dict[str, Any] | None = None) -> pa.Table:
+    """The per-tick columns of a :class:`~smric_cli.sim.engine.SimResponse`, units in the field metadata."""
+    schema = log_schema(resp.plant, resp.law)
+    cols, n = _response_columns(resp)
+    arrow = schema.arrow(meta)
+    return pa.Table.from_batches([schema.batch_from_columns(cols, n, arrow)], schema=arrow)
 
 
 def write_run(resp: Any, path: str | Path, config: dict[str, Any], report: dict[str, Any] | None = None) -> Path:
@@ -127,30 +75,63 @@ def write_run(resp: Any, path: str | Path, config: dict[str, Any], report: dict[
     resp
         :class:`~smric_cli.sim.engine.SimResponse`.
     path
-        Target ``.parquet`` file.
+        Target ``.parquet`` file (its folder is created).
     config
         The fully resolved config (stored in the metadata).
     report
         Report settings (``onset``, ``residual_from``, ``settle_band``, ``sigma_tol``).
+
+    Raises
+    ------
+    LogWriteError
+        The file cannot be written (one line; nothing is left under ``path``).
     """
-    report = {"onset": 0.0, "residual_from": 8.0, "settle_band": 0.02, "sigma_tol": 1e-3, **(report or {})}
-    return write_table(response_table(resp), run_metadata(resp, config, report), path)
+    table = response_table(resp, run_metadata(resp, config, report or {}))
+    return _write(table, path)
+
+
+def write_table(table: pa.Table, meta: dict[str, Any], path: str | Path) -> Path:
+    """Write ``table`` with ``meta`` to ``path`` (zstd) via a temporary file and a rename."""
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}), META_KEY: dumps(meta)})
+    return _write(table, path)
+
+
+def _write(table: pa.Table, path: str | Path) -> Path:
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return write_parquet(table.to_batches(), table.schema, path)[0]
+    except OSError as exc:
+        raise LogWriteError(f"log {path}: cannot be written ({exc.strerror or exc})") from None
 
 
 def read_run(path: str | Path) -> tuple[pa.Table, dict[str, Any]]:
-    """Read a run log; raise :class:`LogFileError` (one line) for anything that is not one."""
+    """Read a smric log (Parquet, or a journal's complete batches); :class:`LogFileError` for anything else."""
     path = Path(path)
     if not path.is_file():
         raise LogFileError(f"{path}: no such file (expected a smric run log, *.parquet)")
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise LogFileError(f"{path}: not a Parquet file ({str(exc).splitlines()[0]})") from None
+    with open(path, "rb") as f:
+        journal = f.read(4) == IPC_MAGIC
+    if journal:
+        try:
+            contents = read_stream(path)
+        except (NotAStreamError, OSError) as exc:
+            raise LogFileError(f"{path}: not a readable smric journal ({exc})") from None
+        table = pa.Table.from_batches(contents.batches, schema=contents.schema)
+    else:
+        try:
+            table = pq.read_table(path)
+        except (pa.ArrowInvalid, OSError) as exc:
+            raise LogFileError(f"{path}: not a Parquet file ({str(exc).splitlines()[0]})") from None
     raw = (table.schema.metadata or {}).get(META_KEY)
     if raw is None:
         raise LogFileError(f"{path}: a Parquet file, but not a smric run log (no 'smric' metadata)")
     try:
-        meta = json.loads(raw)
+        meta = loads(raw)
     except ValueError:
         raise LogFileError(f"{path}: corrupt smric metadata") from None
+    fmt = meta.get("format")
+    if fmt not in READABLE_FORMATS:
+        raise LogFileError(f"{path}: a smric log of format {fmt!r}; this smric reads formats "
+                           f"{', '.join(map(str, READABLE_FORMATS))} (a newer smric wrote it?)")
     return table, meta
