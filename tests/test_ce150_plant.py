@@ -322,15 +322,19 @@ def test_array_kernels_and_trig_split_equal_the_cores() -> None:
     vec = np.array(p)
     x = np.array([1.9, 0.3, -0.4, 0.2, 0.1, 0.3, -0.2, 0.05, 0.4])
     u, w = np.array([0.7, -0.2, 0.3]), np.array([1e-3, -5e-4, 0.1])
-    dx, m = np.empty(9), np.empty(2)
+    dx, m = np.empty(9), np.empty(4)
     PLANT.rhs(0.1, x, u, w, vec, dx)
     assert tuple(dx) == rhs_core(0.1, tuple(x), tuple(u), tuple(w), p)
     PLANT.measure(0.1, x, dx, vec, m)
-    assert tuple(m) == (x[0], x[2]) and PLANT.output_index == (0, 2)
+    assert tuple(m) == (x[0], x[2], dx[0], dx[2]) and PLANT.output_index == (0, 2)
     core, split = PLANT.core, PLANT.core.trig
-    args = split.args(0.1, tuple(x), vec)
-    given = split.given(0.1, tuple(x), tuple(u), tuple(w), vec, (math.sin(args[0]), math.cos(args[1])))
-    assert given == core.rhs(0.1, tuple(x), tuple(u), tuple(w), vec) == tuple(dx)
+    kp = PLANT.kernel_params(vec)
+    assert kp == p and PLANT.param_type is Params
+    args = split.args(0.1, tuple(x), kp)
+    given = split.given(0.1, tuple(x), tuple(u), tuple(w), kp, (math.sin(args[0]), math.cos(args[1])))
+    assert given == core.rhs(0.1, tuple(x), tuple(u), tuple(w), kp) == tuple(dx)
+    assert core.constrain is constrain_core and core.measure(0.1, tuple(x), tuple(dx), kp) == tuple(m)
+    assert [PLANT.states[i] for i in PLANT.sensed] == ["theta", "psi"]
 
 
 # ------------------------------------------------------------------------ wind sensitivity

@@ -63,10 +63,9 @@ Stops
 
 The maths is written once, in :func:`rhs_given` (with ``sin theta``, ``cos theta`` passed in, for
 batches that vectorise them: :class:`smric_cli.kernels.TrigSplit`).  The cores take a
-:class:`~plants.ce150.params.Params` record and read it by name.  The ``*_packed`` cores take the
-parameter vector of :meth:`plants.base.Plant.param_vector` (what today's loops pass) and only
-rebuild the record; the array kernels ``rhs``, ``measure`` and ``constrain`` unpack and pack around
-those.  All kernels live in this one module because numba's disk cache is invalidated per source
+:class:`~plants.ce150.params.Params` record and read it by name (the specialised loops pass one:
+``Plant.param_type``).  The array kernels ``rhs``, ``measure`` and ``constrain`` take the parameter
+vector of :meth:`plants.base.Plant.param_vector`; the ``*_packed`` cores rebuild the record from it.  All kernels live in this one module because numba's disk cache is invalidated per source
 file: a kernel in another file would keep running a stale copy of a core edited here.
 """
 
@@ -185,9 +184,13 @@ def rhs_core(t: float, x: Vec, u: Vec, w: Vec, p: Params) -> Vec:
 
 
 @inline
-def measure_core(t: float, x: Vec, dx: Vec, p: Params) -> tuple[float, float]:
-    """The encoder positions ``(theta, psi)``; the sensor model quantises them."""
-    return (x[0], x[2])
+def measure_core(t: float, x: Vec, dx: Vec, p: Params) -> tuple[float, float, float, float]:
+    """The ideal sensor: ``(theta, psi, theta', psi')``, the rates from the true derivative.
+
+    The same layout as the ``encoders`` sensor's measurement (positions, then their filtered
+    derivatives), so a law runs under either; on the CE 150 the encoders are the default.
+    """
+    return (x[0], x[2], dx[0], dx[2])
 
 
 # ---------------------------------------------------------------------------------- stops
@@ -262,26 +265,13 @@ def params_of(values: np.ndarray) -> Params:
 
 
 @inline
-def trig_args_packed(t: float, x: Vec, values: np.ndarray) -> tuple[float, float]:
-    """:func:`trig_args` over a parameter vector."""
-    return trig_args(t, x, params_of(values))
-
-
-@inline
-def rhs_given_packed(t: float, x: Vec, u: Vec, w: Vec, values: np.ndarray, trig: tuple[float, float]) -> Vec:
-    """:func:`rhs_given` over a parameter vector."""
-    return rhs_given(t, x, u, w, params_of(values), trig)
-
-
-@inline
 def rhs_core_packed(t: float, x: Vec, u: Vec, w: Vec, values: np.ndarray) -> Vec:
-    """:func:`rhs_core` over a parameter vector (written as the TrigSplit call, bit for bit)."""
-    a = trig_args_packed(t, x, values)
-    return rhs_given_packed(t, x, u, w, values, (math.sin(a[0]), math.cos(a[1])))
+    """:func:`rhs_core` over a parameter vector."""
+    return rhs_core(t, x, u, w, params_of(values))
 
 
 @inline
-def measure_core_packed(t: float, x: Vec, dx: Vec, values: np.ndarray) -> tuple[float, float]:
+def measure_core_packed(t: float, x: Vec, dx: Vec, values: np.ndarray) -> tuple[float, float, float, float]:
     """:func:`measure_core` over a parameter vector."""
     return measure_core(t, x, dx, params_of(values))
 
@@ -308,8 +298,8 @@ def measure(t: float, x: np.ndarray, dx: np.ndarray, p: np.ndarray, m: np.ndarra
     """Array kernel of :func:`measure_core` (signature ``MEASURE``)."""
     v = measure_core_packed(t, (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8]),
                             (dx[0], dx[1], dx[2], dx[3], dx[4], dx[5], dx[6], dx[7], dx[8]), p)
-    m[0] = v[0]
-    m[1] = v[1]
+    for i in range(4):
+        m[i] = v[i]
 
 
 @kernel(CONSTRAIN)

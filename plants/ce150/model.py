@@ -2,18 +2,19 @@
 
 from __future__ import annotations
 
+import math
+
 from plants.base import Plant, PlantCore
-from plants.ce150.dynamics import (TRIG_FUNCS, constrain, constrain_core, constrain_core_packed, hover_state,
-                                   measure, measure_core_packed, rhs, rhs_core_packed, rhs_given_packed,
-                                   trig_args_packed)
-from plants.ce150.params import NOMINAL
+from plants.ce150.dynamics import (TRIG_FUNCS, constrain, constrain_core, hover_state, measure, measure_core,
+                                   rhs, rhs_core, rhs_given, trig_args)
+from plants.ce150.params import NOMINAL, Params
 from smric_cli.kernels import TrigSplit
 
 STATES = ("theta", "theta_dot", "psi", "psi_dot", "omega1_lag", "omega1", "omega2_lag", "omega2",
           "reaction_lag")
 
-#: Hover at 90 deg at rest, motors spun up to the hover input and the reaction filter settled.
-X0 = tuple(float(v) for v in hover_state(1.5707963267948966, NOMINAL))
+#: Hover at 90 deg at rest: the motors spun up to the hover input, the reaction filter settled.
+X0 = tuple(float(v) for v in hover_state(math.pi / 2, NOMINAL))
 
 PLANT = Plant(
     name="ce150",
@@ -22,8 +23,8 @@ PLANT = Plant(
     inputs=("u1", "u2", "u3"),
     outputs=("theta", "psi"),
     disturbances=("w_theta", "w_psi", "w_g"),
-    # The encoders are the only sensors; the sensor model quantises these positions.
-    measurements=("theta", "psi"),
+    # The ideal sensor's layout equals the encoders' (positions, then rates).
+    measurements=("theta", "psi", "theta_dot", "psi_dot"),
     params=dict(NOMINAL._asdict()),
     rhs=rhs,
     measure=measure,
@@ -32,8 +33,13 @@ PLANT = Plant(
     u_max=(1.0, 1.0, 1.0),
     output_index=(0, 2),
     safe_output=(0.0, 0.0, 0.0),
-    core=PlantCore(rhs=rhs_core_packed, measure=measure_core_packed,
-                   trig=TrigSplit(args=trig_args_packed, funcs=TRIG_FUNCS, given=rhs_given_packed)),
+    core=PlantCore(rhs=rhs_core, measure=measure_core,
+                   trig=TrigSplit(args=trig_args, funcs=TRIG_FUNCS, given=rhs_given),
+                   constrain=constrain_core),
+    # Incremental encoders on the two axes are the only sensors (4096 counts/rev).
+    sensed=(0, 2),
+    sensor={"kind": "encoders", "counts_per_rev": 4096},
+    param_type=Params,
 )
 
-__all__ = ["PLANT", "STATES", "X0", "constrain", "constrain_core", "constrain_core_packed"]
+__all__ = ["PLANT", "STATES", "X0", "constrain"]
