@@ -144,6 +144,9 @@ class Scheduler:
         self.reason: StopReason | None = None
         self.t0 = math.nan
         self.t_end = math.nan
+        #: Wake time and lateness of the tick running now (for the tick's own log row).
+        self.wake_now = math.nan
+        self.lateness_now = math.nan
 
     # ------------------------------------------------------------------ the loop
     def run(self, tick: TickFn) -> StopReason:
@@ -175,6 +178,7 @@ class Scheduler:
                 dt = (wake - prev_wake) * speed if self.rows else period
                 lat = wake - deadline
             prev_wake = wake
+            self.wake_now, self.lateness_now = wake, lat
             reason = tick(k, t, dt)
             end = clock.monotonic()
             i = self.rows % cap

@@ -1,0 +1,323 @@
+"""The runner's stop paths: each ends with the safe output written last and every row in the sink."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import pytest
+
+from drivers.base import FAULT_OVERRUN, FAULT_STALE, Lifecycle, Sample, Transport, TransportError
+from smric_cli.loop.clock import FakeClock
+from smric_cli.loop.runner import LiveStatus, Runner, format_status
+from smric_cli.loop.safety import Safety, safety_config
+from smric_cli.loop.scheduler import OverrunPolicy, Scheduler
+from smric_cli.loop.stop import StopReason
+
+P = 0.01
+N = 50
+SAFE = [0.0, 0.0]
+
+
+class Plant:
+    outputs = ("y",)
+    states = ("pos", "vel")
+    measurements = ("pos", "vel")
+    output_index = (0,)
+    inputs = ("u1", "u2")
+
+
+class Layout:
+    """A minimal stand-in of LogSchema: families in order, one column per signal."""
+
+    def __init__(self, families: list[tuple[str, int]]) -> None:
+        names: list[str] = []
+        self._slices: dict[str, slice] = {}
+        for fam, n in families:
+            start = len(names)
+            names += [fam if n == 1 and fam in ("t", "tick", "lateness", "compute_time", "seq", "fault")
+                      else f"{fam}{i}" for i in range(n)]
+            self._slices[fam] = slice(start, len(names))
+        names += ["count_reads"]
+        self.names = tuple(names)
+        self.width = len(names)
+
+    def slice(self, family: str) -> slice:
+        return self._slices.get(family, slice(0, 0))
+
+
+LAYOUT = Layout([("t", 1), ("tick", 1), ("lateness", 1), ("compute_time", 1), ("seq", 1), ("ref_", 1),
+                 ("ref_dot_", 1), ("y_", 1), ("m_", 2), ("raw_", 2), ("xc_", 1), ("u_cmd_", 2), ("u_", 2),
+                 ("", 1), ("fault", 1)])
+
+
+class RecordingTransport(Transport):
+    """A plant ``pos' = u1``; records every write; faults injected by tick number."""
+
+    name = "recording"
+
+    def __init__(self, clock: FakeClock, **inject: Any) -> None:
+        super().__init__()
+        self.clock = clock
+        self.inject = inject
+        self.writes: list[list[float]] = []
+        self.pos = 1.0
+        self.reads = 0
+
+    def _configure(self, settings: Mapping[str, Any]) -> None:
+        self.raw_names = ("pos_counts", "vel_counts")
+        self.input_names = ("u1", "u2")
+        self.counters["reads"] = 0
+
+    def _activate(self) -> None:
+        if self.inject.get("activate"):
+            raise TransportError("port gone")
+
+    def _read(self, sample: Sample) -> None:
+        n = self.reads
+        self.reads += 1
+        self.counters["reads"] += 1
+        if self.inject.get("read_error") == n:
+            raise TransportError("cable pulled")
+        if self.inject.get("sigterm") == n:
+            os.kill(os.getpid(), signal.SIGTERM)
+        if self.inject.get("sigint") == n:
+            os.kill(os.getpid(), signal.SIGINT)
+        if self.inject.get("kbd") == n:
+            raise KeyboardInterrupt
+        if n >= self.inject.get("freeze", 10**9):
+            return  # no fresh data
+        sample.raw[0] = math.nan if self.inject.get("nan_raw") == n else self.pos * 1000.0
+        sample.raw[1] = 0.0
+        sample.seq = n
+        sample.t = self.clock.monotonic()
+        sample.fresh = True
+        stall = self.inject.get("stall")
+        if stall is not None and n >= stall:
+            self.clock.advance(2.5 * P)  # every tick from here overruns
+
+    def _write(self, u: np.ndarray) -> None:
+        if self.inject.get("write_error") == len(self.writes) and u[0] != 0.0:
+            raise TransportError("bus off")
+        self.writes.append([float(v) for v in u])
+        self.pos += P * float(u[0])
+
+
+class FakeController:
+    """A proportional law on the decoded position; raises or goes NaN when told."""
+
+    def __init__(self, raise_at: int | None = None, nan_at: int | None = None) -> None:
+        self.m = np.zeros(2)
+        self.xc = np.zeros(1)
+        self.diag = np.zeros(1)
+        self.u_cmd = np.zeros(2)
+        self.u = np.zeros(2)
+        self.n = 0
+        self.raise_at, self.nan_at = raise_at, nan_at
+        self.resets = 0
+
+    def reset(self) -> None:
+        self.n = 0
+        self.resets += 1
+
+    def step(self, t: float, dt: float, raw: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        if self.n == self.raise_at:
+            raise ZeroDivisionError("law blew up")
+        self.m[0] = raw[0] / 1000.0
+        self.m[1] = raw[1]
+        e = ref[0] - self.m[0]
+        self.xc[0] += e * dt
+        self.u_cmd[0] = 5.0 * e
+        self.u_cmd[1] = math.nan if self.n == self.nan_at else 0.1
+        self.diag[0] = e
+        np.clip(self.u_cmd, -1.0, 1.0, out=self.u)
+        self.n += 1
+        return self.u
+
+
+class ListSink:
+    def __init__(self, fail_at: int | None = None) -> None:
+        self.rows: list[np.ndarray] = []
+        self.fail_at = fail_at
+
+    def append(self, row: np.ndarray) -> None:
+        if len(self.rows) == self.fail_at:
+            raise OSError(28, "No space left on device")
+        self.rows.append(row.copy())
+
+
+def make(n: int = N, policy: OverrunPolicy | None = None, ctl: FakeController | None = None,
+         sink: ListSink | None = None, safety_table: dict[str, Any] | None = None,
+         status: Any = None, **inject: Any) -> tuple[Runner, RecordingTransport, ListSink, FakeController]:
+    clock = FakeClock()
+    tr = RecordingTransport(clock, **inject)
+    tr.configure({})
+    ctl = ctl or FakeController()
+    sink = sink or ListSink()
+    cfg = safety_config(safety_table or {"watchdog_periods": 3}, inputs=("u1", "u2"), u_min=(-1, -1),
+                        u_max=(1, 1), outputs=("pos",), measurements=Plant.measurements, params={})
+    sch = Scheduler(P, n_ticks=n, clock=clock, policy=policy or OverrunPolicy(3, 0))
+    refs = np.zeros((n, 3))
+    refs[:, 0] = 1.5
+    runner = Runner(tr, ctl, Safety(cfg, Plant.measurements, P), sch, refs, sink, LAYOUT, Plant(),
+                    status=status)
+    return runner, tr, sink, ctl
+
+
+def col(sink: ListSink, name: str) -> np.ndarray:
+    return np.array([r[LAYOUT.names.index(name)] for r in sink.rows])
+
+
+def assert_safe_stop(tr: RecordingTransport, sink: ListSink, result: Any, reason: StopReason) -> None:
+    assert result.reason is reason, result.detail
+    assert result.exit_code == reason.exit_code
+    assert tr.writes and tr.writes[-1] == SAFE, "the last output written must be the safe one"
+    assert result.safe_output_written
+    assert tr.state is Lifecycle.FINALIZED
+    assert result.rows == len(sink.rows)
+    ticks = col(sink, "tick")
+    assert np.all(np.diff(ticks) > 0)
+
+
+def test_end_of_run() -> None:
+    runner, tr, sink, ctl = make()
+    res = runner.run()
+    assert_safe_stop(tr, sink, res, StopReason.END)
+    assert len(sink.rows) == N and col(sink, "tick").tolist() == list(range(N))
+    assert ctl.resets == 1
+    # rows match what was written, tick by tick (the final write is the extra safe one)
+    u1 = col(sink, "u_0")
+    assert u1.tolist() == [w[0] for w in tr.writes[:N]]
+    assert np.all(col(sink, "seq") == np.arange(N))
+    assert col(sink, "count_reads")[-1] == N
+    assert col(sink, "y_0")[0] == pytest.approx(1.0)  # y from the measurement by the output's state name
+    assert np.isfinite(col(sink, "compute_time")).all()
+    assert res.stats.ticks == N and res.as_metadata()["stop"]["reason"] == "end"
+
+
+def test_ctrl_c_signal() -> None:
+    runner, tr, sink, _ = make(sigint=10)
+    res = runner.run()
+    assert_safe_stop(tr, sink, res, StopReason.INTERRUPT)
+    assert len(sink.rows) == 11  # tick 10 completes, tick 11 sees the flag
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
+def test_keyboard_interrupt_mid_tick() -> None:
+    runner, tr, sink, _ = make(kbd=7)
+    res = runner.run()
+    assert_safe_stop(tr, sink, res, StopReason.INTERRUPT)
+    assert len(sink.rows) == 8
+    last = sink.rows[-1]
+    assert last[LAYOUT.names.index("u_0")] == 0.0  # the stop row shows the safe output
+    assert math.isnan(last[LAYOUT.names.index("m_0")])  # not produced in the interrupted tick
+
+
+def test_sigterm() -> None:
+    before = signal.getsignal(signal.SIGTERM)
+    runner, tr, sink, _ = make(sigterm=5)
+    res = runner.run()
+    assert_safe_stop(tr, sink, res, StopReason.TERMINATED)
+    assert res.exit_code == 143 and len(sink.rows) == 6
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_law_exception() -> None:
+    runner, tr, sink, _ = make(ctl=FakeController(raise_at=12))
+    res = runner.run()
+    assert_safe_stop(tr, sink, res, StopReason.LAW)
+    assert "ZeroDivisionError: law blew up" in res.detail
+    assert len(sink.rows) == 13 and col(sink, "tick")[-1] == 12
+    assert col(sink, "u_0")[-1] == 0.0 and col(sink, "raw_0")[-1] > 0  # read happened, law did not
+
+
+def test_overrun_abort() -> None:
+    runner, tr, sink, _ = make(stall=20, policy=OverrunPolicy(3, 0))
+    res = runner.run()
+    assert_safe_stop(tr, sink, res, StopReason.OVERRUN)
+    assert res.stats.overruns == 3 and "3 overruns" in res.detail
+    faults = col(sink, "fault").astype(int)
+    assert faults[-1] & FAULT_OVERRUN  # the ticks after a skip carry the overrun bit
+    assert len(sink.rows) == 23
+
+
+def test_watchdog() -> None:
+    runner, tr, sink, _ = make(freeze=15)
+    res = runner.run()
+    assert_safe_stop(tr, sink, res, StopReason.WATCHDOG)
+    faults = col(sink, "fault").astype(int)
+    assert np.all(faults[15:] & FAULT_STALE)
+    assert "no fresh sample" in res.detail
+
+
+def test_envelope() -> None:
+    # pos starts at 1.0 and is driven toward 1.5; envelope [0, 1.3] with margin 0.05 stops it
+    runner, tr, sink, _ = make(safety_table={"envelope": {"pos": [0.0, 1.3]}, "margin": 0.05})
+    res = runner.run()
+    assert_safe_stop(tr, sink, res, StopReason.ENVELOPE)
+    assert col(sink, "m_0")[-1] > 1.25 and col(sink, "m_0")[-2] <= 1.25
+
+
+def test_nonfinite_raw_and_output() -> None:
+    runner, tr, sink, _ = make(nan_raw=4)
+    res = runner.run()
+    assert_safe_stop(tr, sink, res, StopReason.NONFINITE)
+    assert "raw reading 0" in res.detail and len(sink.rows) == 5
+    runner, tr, sink, _ = make(ctl=FakeController(nan_at=9))
+    res = runner.run()
+    assert_safe_stop(tr, sink, res, StopReason.NONFINITE)
+    assert "u[1]" in res.detail and len(sink.rows) == 10
+
+
+def test_transport_read_error() -> None:
+    runner, tr, sink, _ = make(read_error=30)
+    res = runner.run()
+    assert_safe_stop(tr, sink, res, StopReason.TRANSPORT)
+    assert "read: TransportError: cable pulled" in res.detail and len(sink.rows) == 31
+
+
+def test_transport_write_error() -> None:
+    runner, tr, sink, _ = make(write_error=8)
+    res = runner.run()
+    assert_safe_stop(tr, sink, res, StopReason.TRANSPORT)
+    assert "write" in res.detail and len(sink.rows) == 9
+
+
+def test_transport_activate_error() -> None:
+    runner, tr, sink, _ = make(activate=True)
+    res = runner.run()
+    assert res.reason is StopReason.TRANSPORT and res.exit_code == 7
+    assert sink.rows == [] and tr.state is Lifecycle.FINALIZED
+    assert "port gone" in res.detail
+
+
+def test_log_error_stops_safely() -> None:
+    runner, tr, sink, _ = make(sink=ListSink(fail_at=17))
+    res = runner.run()
+    assert res.reason is StopReason.LOG and res.exit_code == 9
+    assert tr.writes[-1] == SAFE and tr.state is Lifecycle.FINALIZED
+    assert "No space left" in res.detail and res.rows == 17
+
+
+def test_status_in_slack() -> None:
+    seen: list[LiveStatus] = []
+    runner, tr, sink, _ = make(n=200, status=seen.append)
+    runner.scheduler.idle_interval = 0.5
+    res = runner.run()
+    assert res.reason is StopReason.END
+    assert 3 <= len(seen) <= 4  # 2 s of run, every 0.5 s
+    s = seen[-1]
+    assert s.references == (1.5,) and s.overruns == 0 and s.rate == pytest.approx(1 / P)
+    line = format_status(s, ("pos",))
+    assert "Hz" in line and "pos" in line and "\n" not in line
+
+
+def test_request_stop_from_outside() -> None:
+    runner, tr, sink, _ = make()
+    runner.request_stop(StopReason.TERMINATED)
+    res = runner.run()
+    assert res.reason is StopReason.TERMINATED and tr.writes and all(w == SAFE for w in tr.writes)
