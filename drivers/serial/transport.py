@@ -1,0 +1,146 @@
+"""``serial`` transport: the CE 150 over the smric serial protocol (pyserial).
+
+Settings (``configure``):
+
+=================  ==========  =============================================================
+key                default     meaning
+=================  ==========  =============================================================
+port (or url)      (required)  device path or pyserial URL (``/dev/ttyACM0``, ``socket://...``)
+baudrate           921600      line rate (1 kHz needs >= 460800)
+period             0.001       sample/command period sent in CONFIGURE [s]
+watchdog           0.1         device command watchdog [s]: no COMMAND -> all MU zero
+counts_per_rev     None        expected encoder resolution; a device reporting another fails
+handshake_timeout  1.0         seconds to wait for HELLO_ACK and the CONFIGURE echo
+heartbeat          0.1         host HEARTBEAT interval when no command is sent [s]
+=================  ==========  =============================================================
+
+``raw`` = (theta_counts, psi_counts) as the device sends them.  Faults per read: FAULT_WIRE
+when the decoder or the sequence tracker counted anything new; FAULT_LIMIT when the status
+byte reports a stop switch (bits 1, 2); FAULT_STALE when it reports a sensor fault (bit 3)
+or the device reported its watchdog tripped.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from drivers.base import (
+    FAULT_LIMIT,
+    FAULT_STALE,
+    FAULT_WIRE,
+    HandshakeError,
+    Sample,
+    Transport,
+    TransportConfigError,
+)
+from drivers.serial.link import DEFAULT_BAUDRATE, DeviceInfo, SerialLink
+
+__all__ = ["SerialTransport"]
+
+_WIRE_KEYS = ("crc_errors", "bad_cobs", "bad_length", "unknown_type", "bad_version",
+              "stale_seq", "repeated_seq", "skipped_seq")
+
+
+def _number(settings: Mapping[str, Any], key: str, default: float, lo: float, hi: float) -> float:
+    v = settings.get(key, default)
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        x = math.nan
+    if not lo <= x <= hi:
+        raise TransportConfigError(f"serial transport: {key}={v!r} must be a number in [{lo:g}, {hi:g}]")
+    return x
+
+
+class SerialTransport(Transport):
+    """The CE 150 on the smric serial wire (see module docstring for the settings)."""
+
+    name = "serial"
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.link: SerialLink | None = None
+        self.device: DeviceInfo | None = None
+        self.status = 0
+        self._wire_seen = 0
+        self._wd_seen = 0
+
+    def _configure(self, settings: Mapping[str, Any]) -> None:
+        port = settings.get("port", settings.get("url"))
+        if not isinstance(port, str) or not port:
+            raise TransportConfigError("serial transport: give port (a device path or pyserial URL), "
+                                       "e.g. port=/dev/ttyACM0 or the path `smric emulate` printed")
+        self.port = port
+        self.baudrate = int(_number(settings, "baudrate", DEFAULT_BAUDRATE, 50, 20_000_000))
+        self.period = _number(settings, "period", 0.001, 1e-4, 1.0)
+        self.watchdog = _number(settings, "watchdog", 0.1, 1e-3, 60.0)
+        self.handshake_timeout = _number(settings, "handshake_timeout", 1.0, 0.01, 60.0)
+        self.heartbeat = _number(settings, "heartbeat", 0.1, 1e-3, 10.0)
+        cpr = settings.get("counts_per_rev")
+        self.counts_per_rev = None if cpr is None else int(_number(settings, "counts_per_rev", 0, 1, 2**31))
+        self.raw_names = ("theta_counts", "psi_counts")
+        self.input_names = ("u1", "u2", "u3")
+        self.safe_output = np.zeros(3)
+        self.counters.update(dict.fromkeys(
+            (*_WIRE_KEYS, "lost_frames", "seq_resyncs", "samples", "commands_sent", "heartbeats_sent",
+             "heartbeats_rx", "device_errors", "device_watchdog"), 0))
+
+    def _activate(self) -> None:
+        link = SerialLink(self.port, self.baudrate)
+        link.open()
+        self.link = link
+        try:
+            self.device = link.handshake(self.handshake_timeout)
+            if self.counts_per_rev is not None and self.device.counts_per_rev != self.counts_per_rev:
+                raise HandshakeError(
+                    f"serial port {self.port!r}: device reports {self.device.counts_per_rev} counts/rev, "
+                    f"settings say {self.counts_per_rev}")
+            link.configure(self.period, self.watchdog, self.handshake_timeout)
+        except BaseException:
+            link.close()
+            self.link = None
+            raise
+
+    def _read(self, sample: Sample) -> None:
+        link = self.link
+        assert link is not None
+        msg = link.poll()
+        if msg is not None:
+            sample.raw[0] = msg.theta
+            sample.raw[1] = msg.psi
+            sample.t = link.sample_t
+            sample.seq = link.sample_seq
+            sample.fresh = True
+            self.status = msg.status
+            if msg.status & 0x06:
+                sample.faults |= FAULT_LIMIT
+            if msg.status & 0x08:
+                sample.faults |= FAULT_STALE
+        c = link.counters()
+        wire = sum(c[k] for k in _WIRE_KEYS)
+        if wire != self._wire_seen:
+            self._wire_seen = wire
+            sample.faults |= FAULT_WIRE
+        if c["device_watchdog"] != self._wd_seen:
+            self._wd_seen = c["device_watchdog"]
+            sample.faults |= FAULT_STALE
+        self.counters.update(c)
+        link.heartbeat_if_due(self.heartbeat)
+
+    def _write(self, u: np.ndarray) -> None:
+        assert self.link is not None
+        self.link.send_command(u)
+
+    def _deactivate(self) -> None:
+        if self.link is not None:
+            self.counters.update(self.link.counters())
+
+    def _shutdown(self) -> None:
+        if self.link is not None:
+            self.counters.update(self.link.counters())
+            self.link.close()
+            self.link = None

@@ -1,0 +1,219 @@
+"""Host link and SerialTransport against the Python device over a pty and loopback TCP."""
+
+from __future__ import annotations
+
+import os
+import select
+import socket
+import threading
+from collections.abc import Callable, Iterator
+
+import numpy as np
+import pytest
+import serial
+
+from drivers.base import (
+    FAULT_WIRE,
+    HandshakeError,
+    Lifecycle,
+    TransportConfigError,
+    TransportError,
+    TransportTimeout,
+)
+from drivers.serial import SerialTransport
+from drivers.serial.device import DeviceProtocol, FaultConfig, SerialDevice, open_pty
+
+WAIT = 10.0  # generous: a condition, not a timing assertion
+
+
+class DeviceThread:
+    """Runs a SerialDevice: each new command answered by one sample (theta = 1000 u1, psi = cmd seq)."""
+
+    def __init__(self, dev: SerialDevice, fd: int, samples_per_cmd: int = 1) -> None:
+        self.dev, self.fd, self.k = dev, fd, samples_per_cmd
+        self.stop = threading.Event()
+        self.commands: list = []
+        self.t = threading.Thread(target=self._run, daemon=True)
+        self.t.start()
+
+    def _run(self) -> None:
+        while not self.stop.is_set() and not self.dev.disconnected:
+            try:
+                select.select([self.fd], [], [], 0.005)
+            except (OSError, ValueError):
+                return
+            cmd = self.dev.poll()
+            if cmd is not None and not cmd.safe and self.dev.state == 2:
+                self.commands.append(cmd)
+                for _ in range(self.k):
+                    self.dev.send_sample(int(round(cmd.u[0] * 1000)), cmd.seq, 1)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.t.join(5)
+        self.dev.close()
+
+
+@pytest.fixture
+def pty() -> Iterator[tuple[int, str]]:
+    master, slave, path = open_pty()
+    yield master, path
+    os.close(slave)
+
+
+def _until(cond: Callable[[], bool]) -> bool:
+    """Wait (generously) for a condition another thread makes true."""
+    ev = threading.Event()
+    for _ in range(int(WAIT / 0.005)):
+        if cond():
+            return True
+        ev.wait(0.005)
+    return cond()
+
+
+def _transport(port: str, **kw: object) -> SerialTransport:
+    tr = SerialTransport()
+    tr.configure({"port": port, "handshake_timeout": 2.0, **kw})
+    return tr
+
+
+def _wait(tr: SerialTransport, pred: Callable[[object], bool]) -> object:
+    fd = tr.link._ser.fileno() if hasattr(tr.link._ser, "fileno") else None  # type: ignore[union-attr]
+    import time
+
+    deadline = time.monotonic() + WAIT
+    while time.monotonic() < deadline:
+        s = tr.read()
+        if s.fresh and pred(s):
+            return s
+        if fd is not None:
+            select.select([fd], [], [], 0.01)
+    raise AssertionError("condition not met")
+
+
+def test_transport_exchange_with_python_device(pty: tuple[int, str]) -> None:
+    master, path = pty
+    dt = DeviceThread(SerialDevice(master, device_id=0xCE150001), master)
+    try:
+        with _transport(path, counts_per_rev=4096) as tr:
+            tr.activate()
+            assert tr.device is not None and tr.device.device_id == 0xCE150001
+            for k in range(1, 30):
+                tr.write(np.array([k / 100, -0.03, 0.0]))
+                s = _wait(tr, lambda s: s.raw[0] == k * 10)
+                assert s.raw[1] == tr.link.tx_seq - 1  # the device echoes the command's seq
+            assert all(tr.counters[k] == 0 for k in ("crc_errors", "bad_length", "stale_seq", "repeated_seq"))
+            assert tr.counters["samples"] >= 29
+        assert tr.state is Lifecycle.FINALIZED
+        assert _until(lambda: dt.commands[-1].u == (0.0, 0.0, 0.0))  # shutdown wrote the safe output
+    finally:
+        dt.close()
+
+
+def test_version_mismatch_names_both_versions(pty: tuple[int, str]) -> None:
+    master, path = pty
+    dev = SerialDevice(master)
+    dev.proto = DeviceProtocol(version=2)
+    dt = DeviceThread(dev, master)
+    try:
+        tr = _transport(path)
+        with pytest.raises(HandshakeError, match="device speaks protocol version 2, host speaks 1"):
+            tr.activate()
+        assert tr.state is Lifecycle.ERROR
+        tr.shutdown()
+    finally:
+        dt.close()
+
+
+def test_silent_device_times_out(pty: tuple[int, str]) -> None:
+    _, path = pty
+    tr = _transport(path, handshake_timeout=0.2)
+    with pytest.raises(TransportTimeout, match="no HELLO_ACK within 0.2 s"):
+        tr.activate()
+    tr.shutdown()
+
+
+def test_missing_and_busy_ports_name_the_port(pty: tuple[int, str], tmp_path) -> None:
+    missing = str(tmp_path / "ttyNOPE")
+    with pytest.raises(TransportConfigError, match="ttyNOPE"):
+        _transport(missing).activate()
+    _, path = pty
+    holder = serial.Serial(path, exclusive=True)
+    try:
+        with pytest.raises(TransportConfigError, match="another program holds it"):
+            _transport(path).activate()
+    finally:
+        holder.close()
+    with pytest.raises(TransportConfigError, match="give port"):
+        SerialTransport().configure({})
+    with pytest.raises(TransportConfigError, match="watchdog"):
+        SerialTransport().configure({"port": path, "watchdog": -1})
+
+
+def test_injected_faults_are_counted_not_raised(pty: tuple[int, str]) -> None:
+    master, path = pty
+    faults = FaultConfig(drop=0.1, corrupt=0.1, duplicate=0.1, delay=0.05, delay_s=0.0, seed=3)
+    dt = DeviceThread(SerialDevice(master, faults=faults), master, samples_per_cmd=4)
+    try:
+        with _transport(path) as tr:
+            tr.activate()
+            seen_wire = 0
+            for k in range(1, 120):
+                tr.write(np.array([k / 1000, 0.0, 0.0]))
+                s = _wait(tr, lambda s, k=k: s.raw[0] >= k)
+                seen_wire |= s.faults & FAULT_WIRE
+                assert s.raw[0] == k  # every accepted sample is a true one
+            c = tr.counters
+            assert c["crc_errors"] + c["bad_cobs"] + c["bad_length"] > 0
+            assert c["repeated_seq"] > 0 and c["skipped_seq"] > 0
+            assert seen_wire
+    finally:
+        dt.close()
+
+
+def test_pulled_cable_raises_a_clear_error_and_shutdown_is_safe(pty: tuple[int, str]) -> None:
+    master, path = pty
+    dev = SerialDevice(master)
+    dt = DeviceThread(dev, master)
+    tr = _transport(path)
+    tr.activate()
+    tr.write(np.array([0.2, 0.0, 0.0]))
+    _wait(tr, lambda s: s.raw[0] == 200)
+    dt.close()  # the device closes the pty master
+    with pytest.raises(TransportError, match="device gone"):
+        import time
+
+        deadline = time.monotonic() + WAIT
+        while time.monotonic() < deadline:
+            tr.read()
+            select.select([tr.link._ser.fileno()], [], [], 0.01)
+    tr.shutdown()  # write_safe records the failure instead of raising
+    assert tr.state is Lifecycle.FINALIZED
+
+
+def test_socket_url_to_a_loopback_device() -> None:
+    srv = socket.create_server(("127.0.0.1", 0))
+    port = srv.getsockname()[1]
+    box: dict[str, object] = {}
+
+    def serve() -> None:
+        conn, _ = srv.accept()
+        box["conn"] = conn
+        dev = SerialDevice(conn.fileno())
+        box["dt"] = DeviceThread(dev, conn.fileno())
+
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    try:
+        with _transport(f"socket://127.0.0.1:{port}") as tr:
+            tr.activate()
+            tr.write(np.array([0.5, 0.0, 0.0]))
+            _wait(tr, lambda s: s.raw[0] == 500)
+    finally:
+        th.join(5)
+        if "dt" in box:
+            box["dt"].stop.set()  # type: ignore[attr-defined]
+            box["dt"].t.join(5)  # type: ignore[attr-defined]
+        if "conn" in box:
+            box["conn"].close()  # type: ignore[attr-defined]
+        srv.close()
