@@ -29,7 +29,7 @@ Every field carries metadata: ``unit`` (UCUM-style text: ``s``, ``rad``, ``1`` f
 ``signal`` (the plant/law/transport signal name), ``family`` (the prefix above) and, where useful,
 ``note``.  Units come from a ``units`` mapping (signal name -> unit) that a plant or law may declare as
 an attribute, or that the caller passes; a plant that declares none (the paper's numerical example is
-pure mathematics) has dimensionless signals, ``1``.  Derived columns get derived units: ``ref_dot_y``
+pure mathematics) has dimensionless signals, ``1``, and the schema metadata ``smric.units`` says so.  Derived columns get derived units: ``ref_dot_y``
 is ``unit(y)/s``, ``sigma_i`` ``unit(y_i)/s`` (the sliding variables here are at the level of the
 error derivative), ``int_e_i`` ``unit(y_i)*s``, ``V`` the square of ``sigma``'s unit, ``dhat_i`` the
 unit of what the law says it estimates (a disturbance, or the compensation in input units).
@@ -67,6 +67,8 @@ FAULTS = {"non_finite": 1, "overrun": 2, "stale_sensor": 4, "limit": 8, "wire": 
 META_KEY = b"smric"
 #: Schema metadata key of the format version.
 FORMAT_KEY = b"smric.format"
+#: Schema metadata key of a note on the units (set when the plant declares none).
+UNITS_KEY = b"smric.units"
 #: Format version of the per-tick logs written by this module.
 FORMAT = 2
 #: Formats :func:`smric_cli.logs.parquet.read_run` understands.
@@ -117,12 +119,13 @@ class LogSchema:
     entries using :meth:`slice` (one contiguous slice per family) or :meth:`index`.
     """
 
-    def __init__(self, columns: Sequence[Column]) -> None:
+    def __init__(self, columns: Sequence[Column], units_note: str = "") -> None:
         names = [c.name for c in columns]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ValueError(f"log columns would repeat: {', '.join(dup)} (rename the signal or diagnostic)")
         self.columns = tuple(columns)
+        self.units_note = units_note
         self.names = tuple(names)
         self.width = len(columns)
         self._index = {n: i for i, n in enumerate(names)}
@@ -150,6 +153,8 @@ class LogSchema:
     def arrow(self, meta: Mapping[str, Any] | None = None) -> pa.Schema:
         """The Arrow schema with field units and, when given, the JSON metadata block."""
         smeta = {FORMAT_KEY: str(FORMAT).encode()}
+        if self.units_note:
+            smeta[UNITS_KEY] = self.units_note.encode()
         if meta is not None:
             smeta[META_KEY] = dumps(meta)
         return pa.schema([c.field() for c in self.columns], metadata=smeta)
@@ -314,12 +319,8 @@ def log_schema(plant: Any, law: Any, *, states: bool = True, disturbances: bool 
     cols.append(Column("fault", "fault", "fault", DIMENSIONLESS, "int32", f"bit flags: {flags}"))
     cols += [Column(f"count_{c}", "count_", c, DIMENSIONLESS, "int64", "cumulative transport counter")
              for c in counters]
-    if not declared:
-        cols = [c if c.family in ("t", "tick", "lateness", "compute_time", "seq", "fault", "count_")
-                else Column(c.name, c.family, c.signal, c.unit, c.dtype,
-                            "; ".join(filter(None, [c.note, "the plant declares no units: dimensionless"])))
-                for c in cols]
-    return LogSchema(cols)
+    return LogSchema(cols, units_note="" if declared else
+                     f"plant {plant.name!r} declares no units: its signals are dimensionless (1)")
 
 
 def units_of(schema: pa.Schema) -> dict[str, str]:
