@@ -36,7 +36,7 @@ from drivers.serial.protocol import (
     encode_raw,
 )
 
-__all__ = ["VECTORS_PATH", "generate", "load_vectors", "message_fields"]
+__all__ = ["VECTORS_PATH", "c_test_input", "generate", "load_vectors", "message_fields"]
 
 #: The committed vectors.
 VECTORS_PATH = Path(__file__).with_name("vectors.json")
@@ -175,3 +175,44 @@ if __name__ == "__main__":
         VECTORS_PATH.write_text(json.dumps(generate(), indent=1) + "\n", encoding="utf-8")
     else:
         print(json.dumps(generate(), indent=1))
+
+
+def _cobs_cases() -> list[bytes]:
+    import random
+
+    rng = random.Random(150)
+    cases = [b"", b"\0", b"\0\0", b"\x11\x22\0\x33", bytes(range(1, 255)), bytes(range(1, 256)),
+             b"\x01" * 253, b"\x01" * 254 + b"\0", b"\x01" * 508]
+    cases += [bytes(rng.choice((0, rng.randrange(256))) for _ in range(rng.randrange(1, 300)))
+              for _ in range(20)]
+    return cases
+
+
+def c_test_input(vectors: dict[str, Any] | None = None) -> str:
+    """The vectors as the line format ``device_c/smric_vectors_test.c`` reads on stdin.
+
+    Also COBS encode/decode cases produced by the ``cobs`` library (lengths around the
+    254-byte block boundary), so the hand-written C COBS is checked against the library.
+    """
+    v = vectors or load_vectors()
+    lines = [f"C {v['crc']['input']} {v['crc']['check']}"]
+    lines += [f"B {c.hex() or '-'} {cobs.encode(c).hex()}" for c in _cobs_cases()]
+    for f in v["frames"]:
+        fields = " ".join((x or "-") if isinstance(x, str) else str(x) for x in f["fields"])
+        lines.append(f"F {f['type']} {f['version']} {f['seq']} {f['wire']} {fields}")
+    lines += [f"R {r['wire']} {r['counter']}" for r in v["rejects"]]
+    for ex in v["exchanges"]:
+        d = ex["device"]
+        lines.append(f"D {d['device_id']} {d['counts_per_rev']} {d['sample_rate_hz']}")
+        for s in ex["steps"]:
+            if "rx" in s:
+                kind, arg = "rx", s["rx"] or "-"
+            elif "sample" in s:
+                kind, arg = "sample", ",".join(str(x) for x in s["sample"])
+            elif "heartbeat" in s:
+                kind, arg = "heartbeat", "-"
+            else:
+                kind, arg = "tick", "-"
+            q = " ".join(str(x) for x in s["output"])
+            lines.append(f"X {s['t_us']} {kind} {arg} {s['tx'] or '-'} {s['state']} {q}")
+    return "\n".join(lines) + "\n"

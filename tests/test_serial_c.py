@@ -1,0 +1,141 @@
+"""C reference device: the vectors, the build cache, and the host talking to it behind a pty."""
+
+from __future__ import annotations
+
+import select
+import stat
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drivers.serial import SerialTransport
+from drivers.serial.bridge import CBridgeDevice
+from drivers.serial.cbuild import CBuildError, build, cache_dir
+from drivers.serial.vectors import c_test_input
+
+WAIT = 10.0
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.getbasetemp() / "xdg"))
+
+
+def test_c_passes_the_vectors() -> None:
+    exe = build("smric_vectors_test")
+    r = subprocess.run([str(exe)], input=c_test_input(), capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stdout
+    assert r.stdout.strip().endswith("0 failures")
+
+
+def test_c_test_program_catches_a_wrong_byte() -> None:
+    exe = build("smric_vectors_test")
+    bad = c_test_input().replace(" 04010505040f", " 04010505040e", 1)
+    r = subprocess.run([str(exe)], input=bad, capture_output=True, text=True, timeout=30)
+    assert r.returncode == 1 and "FAIL" in r.stdout
+
+
+def test_build_cache_is_private_and_keyed_by_source_hash() -> None:
+    a = build("smric_vectors_test")
+    assert build("smric_vectors_test") == a  # no rebuild
+    assert stat.S_IMODE(cache_dir().stat().st_mode) == 0o700
+    assert a.parent == cache_dir() and a.name.startswith("smric_vectors_test-")
+
+
+def test_missing_compiler_is_a_clear_error() -> None:
+    with pytest.raises(CBuildError, match="'no-such-cc' not found"):
+        build("smric_serial_bridge", cc="no-such-cc")
+
+
+class Plant(threading.Thread):
+    """The test as the bridge's parent: each new command answered by one sample record."""
+
+    def __init__(self, dev: CBridgeDevice, samples_per_cmd: int = 1) -> None:
+        super().__init__(daemon=True)
+        self.dev, self.stop, self.commands, self.k = dev, threading.Event(), [], samples_per_cmd
+
+    def run(self) -> None:
+        while not self.stop.is_set() and not self.dev.disconnected:
+            select.select([self.dev._out], [], [], 0.005)
+            cmd = self.dev.poll()
+            if cmd is not None:
+                self.commands.append(cmd)
+                if cmd.seq and not cmd.safe:
+                    for _ in range(self.k):
+                        self.dev.send_sample(int(round(cmd.u[0] * 1000)), cmd.seq, 1)
+
+
+def _wait(tr: SerialTransport, pred) -> object:  # noqa: ANN001
+    deadline = time.monotonic() + WAIT
+    while time.monotonic() < deadline:
+        s = tr.read()
+        if s.fresh and pred(s):
+            return s
+        select.select([tr.link._ser.fileno()], [], [], 0.01)
+    raise AssertionError("condition not met")
+
+
+def test_host_talks_to_the_c_device_behind_a_pty(tmp_path: Path) -> None:
+    link = tmp_path / "ttySMRIC"
+    dev = CBridgeDevice(link, device_id=0xC0DE, counts_per_rev=4096)
+    plant = Plant(dev)
+    plant.start()
+    try:
+        tr = SerialTransport()
+        tr.configure({"port": str(link), "counts_per_rev": 4096, "watchdog": 0.1, "period": 0.001})
+        with tr:
+            tr.activate()
+            assert tr.device is not None and tr.device.device_id == 0xC0DE
+            for k in range(1, 40):
+                tr.write(np.array([k / 100, 0.03, -1.0]))
+                s = _wait(tr, lambda s, k=k: s.raw[0] == k * 10)
+                assert s.raw[1] == tr.link.tx_seq - 1
+            assert dev.period == pytest.approx(0.001) and dev.watchdog == pytest.approx(0.1)
+            last = [c for c in plant.commands if c.seq][-1]
+            assert last.u == pytest.approx((0.39, 0.03, -1.0), abs=1e-4)
+            assert tr.counters["crc_errors"] == 0 and tr.counters["stale_seq"] == 0
+        # no more commands: the C device's watchdog zeroes the outputs on its own
+        deadline = time.monotonic() + WAIT
+        while time.monotonic() < deadline and not (plant.commands and plant.commands[-1].safe):
+            plant.stop.wait(0.01)
+        assert plant.commands[-1].safe and plant.commands[-1].u == (0.0, 0.0, 0.0)
+    finally:
+        plant.stop.set()
+        plant.join(5)
+        dev.close()
+    assert not link.exists()
+
+
+def test_c_device_faults_are_counted_by_the_host(tmp_path: Path) -> None:
+    link = tmp_path / "ttyFAULT"
+    dev = CBridgeDevice(link, corrupt=0.2, duplicate=0.2, drop=0.1, seed=7)
+    plant = Plant(dev, samples_per_cmd=3)
+    plant.start()
+    try:
+        with SerialTransport() as tr:
+            tr.configure({"port": str(link)})
+            tr.activate()
+            got = 0
+            for k in range(1, 120):
+                tr.write(np.array([k / 1000, 0.0, 0.0]))
+                deadline = time.monotonic() + 0.1  # all three answers lost: rare, move on
+                while time.monotonic() < deadline:
+                    s = tr.read()
+                    if s.fresh:
+                        assert s.raw[0] in (k - 1, k)  # accepted samples are true ones
+                        if s.raw[0] == k:
+                            got += 1
+                            break
+                    select.select([tr.link._ser.fileno()], [], [], 0.005)
+            c = tr.counters
+            assert got > 100
+            assert c["crc_errors"] + c["bad_cobs"] + c["bad_length"] > 0
+            assert c["repeated_seq"] > 0 and c["skipped_seq"] > 0
+    finally:
+        plant.stop.set()
+        plant.join(5)
+        dev.close()
