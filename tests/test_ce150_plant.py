@@ -17,8 +17,8 @@ import scipy.signal
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plants.ce150 import (NOMINAL, PARAM_NAMES, PLANT, STOP_AZIMUTH, STOP_ELEVATION, X0, Params, constrain,
-                          constrain_core, hover_inputs, hover_state, reaction_torque, rhs_core, stop_flags)
+from plants.ce150 import (NOMINAL, PARAM_NAMES, PLANT, STOP_AZIMUTH, STOP_ELEVATION, X0, Params, constrain_core,
+                          hover_inputs, hover_state, measure_core, reaction_torque, rhs_core, stop_flags)
 from plants.ce150 import dynamics
 from smric_cli.kernels import HAVE_NUMBA
 
@@ -111,20 +111,14 @@ def test_defaults_are_the_spec_table() -> None:
     assert NOMINAL.theta_min == 45 * DEG and NOMINAL.theta_max == 135 * DEG and NOMINAL.psi_max == 130 * DEG
     assert tuple(PLANT.params) == PARAM_NAMES == Params._fields
     assert np.array_equal(PLANT.param_vector(), np.array(NOMINAL))
-
-
-def test_parameter_vector_rebuilds_the_record_field_by_field() -> None:
-    values = np.arange(1.0, len(PARAM_NAMES) + 1.0)  # distinct values catch a swapped index
-    assert tuple(dynamics.params_of(values)) == tuple(values)
-    assert dynamics.params_of(values) == Params(*values)
+    assert PLANT.param_type is Params and PLANT.kernel_params(PLANT.param_vector()) == NOMINAL
 
 
 def test_cores_read_parameters_by_name_only() -> None:
     src = Path(inspect.getsourcefile(dynamics) or "").read_text()
     assert not re.search(r"\bp\s*\[", src), "a core indexes the parameters"
-    # The one place that indexes the vector is params_of, which builds the named record.
-    body = inspect.getsource(getattr(dynamics.params_of, "py_func", dynamics.params_of))
-    assert src.count("values[") == body.count("values[") == len(PARAM_NAMES)
+    used = set(re.findall(r"\bp\.(\w+)", src))
+    assert used <= set(PARAM_NAMES) and used == set(PARAM_NAMES)  # every parameter is used, by name
 
 
 # ----------------------------------------------------------------------------- equilibrium
@@ -146,6 +140,26 @@ def test_hover_inputs_are_an_equilibrium_at_any_elevation(theta_deg: float, scal
     x = hover_state(theta_deg * DEG, p)
     dx = rhs_core(0.0, x, hover_u(theta_deg * DEG, p), ZERO_W, p)
     assert max(abs(v) for v in dx) < 1e-11
+
+
+def test_rhs_is_the_printed_model_term_by_term() -> None:
+    """(63)-(70) with SPEC §4's reading, written out independently, at a state where every term acts."""
+    p = NOMINAL._replace(C_theta=0.002, C_psi=0.001, v_coulomb=0.0)
+    th, th_d, ps, ps_d = 1.1, 0.4, 0.2, -0.7
+    z1, om1, z2, om2, zr = 0.5, 0.45, 0.2, 0.1, 0.3
+    u1, u2, u3 = 0.6, 0.15, -0.5
+    w = (1e-3, -4e-4, 0.05)
+    tau1 = p.a1 * om1 * abs(om1) + p.b1 * om1
+    tau2 = p.a2 * om2 * abs(om2) + p.b2 * om2
+    tau_r = p.K_r * (p.T0r / p.Tpr * u1 + (1 - p.T0r / p.Tpr) * zr)
+    acc_th = (tau1 + p.a_theta * ps_d ** 2 * math.sin(th) * math.cos(th) - p.B_theta * th_d - p.C_theta
+              - p.tau_g * (1 + p.k_ballast * u3 + w[2]) * math.sin(th) - p.K_G * ps_d * om1 * math.cos(th)
+              + w[0]) / p.a_theta
+    acc_ps = (tau2 - p.B_psi * ps_d + p.C_psi - tau_r + w[1]) / (p.I_psi * math.sin(th))
+    want = (th_d, acc_th, ps_d, acc_ps, (u1 - z1) / p.T1, (z1 - om1) / p.T1, (u2 - z2) / p.T2, (z2 - om2) / p.T2,
+            (u1 - zr) / p.Tpr)
+    got = rhs_core(0.0, (th, th_d, ps, ps_d, z1, om1, z2, om2, zr), (u1, u2, u3), w, p)
+    np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-15)
 
 
 def test_inputs_saturate_inside_the_rhs() -> None:
@@ -257,9 +271,6 @@ def test_constrain_keeps_velocity_away_from_the_stop_and_leaves_the_inside_alone
     assert constrain_core(below, p)[:4] == (45 * DEG, 0.2, -130 * DEG, 0.0)
     inside = (100 * DEG, 2.0, 1.0, -3.0, 0.1, 0.2, 0.3, 0.4, 0.5)
     assert constrain_core(inside, p) == inside
-    arr = np.array(on_top)
-    constrain(arr, PLANT.param_vector())
-    assert tuple(arr) == constrain_core(on_top, p)
     assert stop_flags(constrain_core(below, p), p) == STOP_ELEVATION | STOP_AZIMUTH
 
 
@@ -283,14 +294,15 @@ def test_elevation_pendulum_conserves_energy_without_inputs_and_friction() -> No
 _PY_VALUES = r"""
 import json, math
 from plants.ce150 import NOMINAL, X0
-from plants.ce150.dynamics import rhs_core, constrain_core, hover_inputs, HAVE_NUMBA
-assert not HAVE_NUMBA
+from plants.ce150.dynamics import rhs_core, constrain_core, hover_inputs, stop_flags
+from smric_cli.kernels import HAVE_NUMBA, is_compiled
+assert not HAVE_NUMBA and not is_compiled(rhs_core)
 p = NOMINAL._replace(C_theta=0.002, C_psi=0.001)
 x = (1.9, 0.3, -0.4, 0.2, 0.1, 0.3, -0.2, 0.05, 0.4)
 print(json.dumps([rhs_core(0.1, x, (0.7, -0.2, 0.3), (1e-3, -5e-4, 0.1), p),
                   rhs_core(0.0, X0, (1.5, 0.03, 0.0), (0.0, 0.0, 0.0), p),
                   constrain_core((2.5, 1.0, -2.4, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0), p),
-                  hover_inputs(1.2, p)]))
+                  hover_inputs(1.2, p), [stop_flags(X0, p), stop_flags((0.7, 0, 2.3, 0, 0, 0, 0, 0, 0), p)]]))
 """
 
 
@@ -302,7 +314,9 @@ def _call_cores(p):  # type: ignore[no-untyped-def]
                            0.02990956702608408, 0.02990956702608408, 0.5610262241707222),
                      (1.5, 0.03, 0.0), (0.0, 0.0, 0.0), p),
             constrain_core((2.5, 1.0, -2.4, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0), p),
-            hover_inputs(1.2, p))
+            hover_inputs(1.2, p),
+            (stop_flags((1.5707963267948966, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), p),
+             stop_flags((0.7, 0.0, 2.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), p)))
 
 
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba disabled")
@@ -317,24 +331,20 @@ def test_cores_compile_under_numba_and_match_plain_python() -> None:
         np.testing.assert_allclose(np.array(got, dtype=float), np.array(want, dtype=float), rtol=1e-13, atol=0)
 
 
-def test_array_kernels_and_trig_split_equal_the_cores() -> None:
+def test_plant_record_cores_and_trig_split() -> None:
     p = NOMINAL._replace(C_theta=0.002)
-    vec = np.array(p)
-    x = np.array([1.9, 0.3, -0.4, 0.2, 0.1, 0.3, -0.2, 0.05, 0.4])
-    u, w = np.array([0.7, -0.2, 0.3]), np.array([1e-3, -5e-4, 0.1])
-    dx, m = np.empty(9), np.empty(4)
-    PLANT.rhs(0.1, x, u, w, vec, dx)
-    assert tuple(dx) == rhs_core(0.1, tuple(x), tuple(u), tuple(w), p)
-    PLANT.measure(0.1, x, dx, vec, m)
-    assert tuple(m) == (x[0], x[2], dx[0], dx[2]) and PLANT.output_index == (0, 2)
+    x = (1.9, 0.3, -0.4, 0.2, 0.1, 0.3, -0.2, 0.05, 0.4)
+    u, w = (0.7, -0.2, 0.3), (1e-3, -5e-4, 0.1)
     core, split = PLANT.core, PLANT.core.trig
-    kp = PLANT.kernel_params(vec)
-    assert kp == p and PLANT.param_type is Params
-    args = split.args(0.1, tuple(x), kp)
-    given = split.given(0.1, tuple(x), tuple(u), tuple(w), kp, (math.sin(args[0]), math.cos(args[1])))
-    assert given == core.rhs(0.1, tuple(x), tuple(u), tuple(w), kp) == tuple(dx)
-    assert core.constrain is constrain_core and core.measure(0.1, tuple(x), tuple(dx), kp) == tuple(m)
+    dx = core.rhs(0.1, x, u, w, p)
+    assert core.rhs is rhs_core and core.constrain is constrain_core and core.measure is measure_core
+    args = split.args(0.1, x, p)
+    given = split.given(0.1, x, u, w, p, tuple(getattr(math, f)(a) for f, a in zip(split.funcs, args)))
+    assert given == dx  # bit for bit, as the vectorised batch needs
+    assert core.measure(0.1, x, dx, p) == (x[0], x[2], dx[0], dx[2]) and PLANT.output_index == (0, 2)
+    assert PLANT.measurements == ("theta", "psi", "theta_dot", "psi_dot")
     assert [PLANT.states[i] for i in PLANT.sensed] == ["theta", "psi"]
+    assert PLANT.sensor["kind"] == "encoders" and PLANT.sensor["counts_per_rev"] == 4096
 
 
 # ------------------------------------------------------------------------ wind sensitivity

@@ -63,20 +63,15 @@ Stops
 
 The maths is written once, in :func:`rhs_given` (with ``sin theta``, ``cos theta`` passed in, for
 batches that vectorise them: :class:`smric_cli.kernels.TrigSplit`).  The cores take a
-:class:`~plants.ce150.params.Params` record and read it by name (the specialised loops pass one:
-``Plant.param_type``).  The array kernels ``rhs``, ``measure`` and ``constrain`` take the parameter
-vector of :meth:`plants.base.Plant.param_vector`; the ``*_packed`` cores rebuild the record from it.  All kernels live in this one module because numba's disk cache is invalidated per source
-file: a kernel in another file would keep running a stale copy of a core edited here.
+:class:`~plants.ce150.params.Params` record (``Plant.param_type``) and read it by name.
 """
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from plants.ce150.params import Params
-from smric_cli.kernels import HAVE_NUMBA, MEASURE, RHS, inline, kernel
+from smric_cli.kernels import inline
 
 Vec = tuple[float, ...]
 
@@ -89,14 +84,6 @@ STOP_AZIMUTH = 4
 
 #: What :func:`rhs_given` takes of :func:`trig_args`.
 TRIG_FUNCS = ("sin", "cos")
-
-#: Signature of the in-place array ``constrain(x, p)`` kernel.
-if HAVE_NUMBA:
-    from numba import types as _nt
-
-    CONSTRAIN = _nt.void(_nt.float64[::1], _nt.float64[::1])
-else:  # pragma: no cover - only without numba
-    CONSTRAIN = None
 
 
 # --------------------------------------------------------------------------------- helpers
@@ -251,60 +238,3 @@ def hover_state(theta: float, p: Params) -> Vec:
     """The state at rest at ``theta`` (psi = 0) with the motors and the reaction filter settled."""
     h = hover_inputs(theta, p)
     return (theta, 0.0, 0.0, 0.0, h[0], h[0], h[1], h[1], h[0])
-
-
-# ---------------------------------------------- parameter-vector cores (today's loops pass p)
-
-@inline
-def params_of(values: np.ndarray) -> Params:
-    """The :class:`Params` record of a parameter vector in :data:`~plants.ce150.params.PARAM_NAMES` order."""
-    return Params(values[0], values[1], values[2], values[3], values[4], values[5], values[6],
-                  values[7], values[8], values[9], values[10], values[11], values[12], values[13],
-                  values[14], values[15], values[16], values[17], values[18], values[19],
-                  values[20], values[21])
-
-
-@inline
-def rhs_core_packed(t: float, x: Vec, u: Vec, w: Vec, values: np.ndarray) -> Vec:
-    """:func:`rhs_core` over a parameter vector."""
-    return rhs_core(t, x, u, w, params_of(values))
-
-
-@inline
-def measure_core_packed(t: float, x: Vec, dx: Vec, values: np.ndarray) -> tuple[float, float, float, float]:
-    """:func:`measure_core` over a parameter vector."""
-    return measure_core(t, x, dx, params_of(values))
-
-
-@inline
-def constrain_core_packed(x: Vec, values: np.ndarray) -> Vec:
-    """:func:`constrain_core` over a parameter vector."""
-    return constrain_core(x, params_of(values))
-
-
-# ------------------------------------------------------------------------- array kernels
-
-@kernel(RHS)
-def rhs(t: float, x: np.ndarray, u: np.ndarray, w: np.ndarray, p: np.ndarray, dx: np.ndarray) -> None:
-    """Array kernel of :func:`rhs_core` (signature ``RHS``)."""
-    d = rhs_core_packed(t, (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8]),
-                        (u[0], u[1], u[2]), (w[0], w[1], w[2]), p)
-    for i in range(9):
-        dx[i] = d[i]
-
-
-@kernel(MEASURE)
-def measure(t: float, x: np.ndarray, dx: np.ndarray, p: np.ndarray, m: np.ndarray) -> None:
-    """Array kernel of :func:`measure_core` (signature ``MEASURE``)."""
-    v = measure_core_packed(t, (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8]),
-                            (dx[0], dx[1], dx[2], dx[3], dx[4], dx[5], dx[6], dx[7], dx[8]), p)
-    for i in range(4):
-        m[i] = v[i]
-
-
-@kernel(CONSTRAIN)
-def constrain(x: np.ndarray, p: np.ndarray) -> None:
-    """Array kernel of :func:`constrain_core`, in place on ``x``."""
-    c = constrain_core_packed((x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8]), p)
-    for i in range(9):
-        x[i] = c[i]

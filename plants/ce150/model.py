@@ -5,8 +5,7 @@ from __future__ import annotations
 import math
 
 from plants.base import Plant, PlantCore
-from plants.ce150.dynamics import (TRIG_FUNCS, constrain, constrain_core, hover_state, measure, measure_core,
-                                   rhs, rhs_core, rhs_given, trig_args)
+from plants.ce150.dynamics import TRIG_FUNCS, constrain_core, hover_state, measure_core, rhs_core, rhs_given, trig_args
 from plants.ce150.params import NOMINAL, Params
 from smric_cli.kernels import TrigSplit
 
@@ -26,8 +25,6 @@ PLANT = Plant(
     # The ideal sensor's layout equals the encoders' (positions, then rates).
     measurements=("theta", "psi", "theta_dot", "psi_dot"),
     params=dict(NOMINAL._asdict()),
-    rhs=rhs,
-    measure=measure,
     x0=X0,
     u_min=(-1.0, -1.0, -1.0),
     u_max=(1.0, 1.0, 1.0),
@@ -42,4 +39,4 @@ PLANT = Plant(
     param_type=Params,
 )
 
-__all__ = ["PLANT", "STATES", "X0", "constrain"]
+__all__ = ["PLANT", "STATES", "X0"]
