@@ -1,0 +1,393 @@
+"""The ``can`` transport: the CE 150 over python-can, any interface it supports.
+
+Settings (``configure``), all optional:
+
+==================  ==========================================================================
+``interface``       python-can interface (``--can-interface``): socketcan, pcan, kvaser, vector,
+                    slcan, socketcand, virtual, ...
+``channel``         its channel (``--can-channel``): can0, PCAN_USBBUS1, /dev/ttyACM0, ...
+``bitrate``         bit/s (``--bitrate``); the DBC's nominal rate is 500000
+``bus_options``     further python-can keyword arguments (``host``/``port`` for socketcand,
+                    ``sleep_after_open`` for slcan, ``receive_own_messages``, ...)
+``config_context``  python-can config section / environment suffix (its ``context``)
+``dbc``             DBC file (default ``configs/ce150.dbc``)
+``heartbeat_s``     host heartbeat period (default: the DBC's, 50 ms)
+``device_timeout``  no HEARTBEAT_DEVICE for this long is a lost device heartbeat (0.5 s)
+``connect_timeout`` activate() waits this long for the first HEARTBEAT_DEVICE (2 s)
+``send_timeout``    python-can ``send`` timeout (0: never wait; a full bus or a device that
+                    stopped reading costs a counted ``tx_errors``, not a late tick)
+``max_drain``       most frames taken from the bus per read (256)
+``limits``          counter name -> most allowed in a run (see :data:`DEFAULT_LIMITS`); past it
+                    ``read``/``write`` raise :class:`CanFaultLimit` and the loop stops safely
+==================  ==========================================================================
+
+**python-can's own configuration is honoured, not shadowed**: only the keys set above are
+passed; everything else comes from python-can's config file (``~/can.conf``, ``~/.canrc``,
+``/etc/can.conf``, ...), ``CAN_INTERFACE`` / ``CAN_CHANNEL`` / ``CAN_BITRATE`` and
+``CAN_CONFIG`` (JSON), resolved by ``can.util.load_config`` exactly as ``can.Bus`` does.  One
+addition: for ``slcan``, when nobody set its ``timeout``, 0 is used (python-can's 1 ms serial
+timeout would block every empty read for 1 ms).
+
+**Reads never block**: each ``read`` drains the bus with ``recv(timeout=0)`` (also past an
+slcan acknowledgement, by polling the bus's file descriptor where it has one), keeps only the
+newest SENSOR frame (the others are counted ``superseded``) and classifies every frame
+(:class:`~drivers.can.codec.FrameChecker`).  ``Sample.raw`` is ``(theta_counts,
+psi_counts)``, ``Sample.seq`` the unwrapped SENSOR counter; the status byte of the newest
+frame is :attr:`CanTransport.status`.  A frame with the sensor-fault bit is not used (counted
+``sensor_fault``, ``FAULT_STALE``); a stop bit sets ``FAULT_LIMIT``.
+
+**Writes**: one COMMAND per ``write`` (4-bit counter, checksum) and a HEARTBEAT_HOST every
+``heartbeat_s``; the heartbeat says ``inactive`` before activation ends, ``active`` while
+running and ``stopping`` after the safe output on ``deactivate``/``shutdown``.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import time
+from collections.abc import Callable, Mapping
+from typing import Any, ClassVar
+
+import can
+import numpy as np
+
+from drivers.base import (
+    FAULT_LIMIT,
+    FAULT_NONFINITE,
+    FAULT_STALE,
+    FAULT_WIRE,
+    HandshakeError,
+    Sample,
+    Transport,
+    TransportConfigError,
+    TransportError,
+)
+from drivers.can.codec import (
+    HOST_STATES,
+    CanCodec,
+    DeviceStatus,
+    FrameChecker,
+    Heartbeat,
+    Reject,
+    SensorFrame,
+)
+
+__all__ = ["DEFAULT_LIMITS", "CanFaultLimit", "CanTransport"]
+
+#: Most of each counter a run tolerates; past it the run stops (None: counted only).
+DEFAULT_LIMITS: dict[str, int | None] = {
+    "bad_checksum": 10, "wrong_dlc": 10, "wrong_format": 10, "decode_errors": 10,
+    "out_of_range": 10, "non_finite": 0, "counter_repeated": 50, "counter_stale": 10,
+    "lost_frames": 100, "error_frames": 100, "bus_off": 0, "tx_errors": 10, "rx_errors": 10,
+    "device_heartbeat_lost": 0, "unknown_id": None, "other_direction": None,
+    "sensor_fault": 0,
+}
+
+_SETTINGS = {"interface", "channel", "bitrate", "bus_options", "config_context", "dbc",
+             "heartbeat_s", "device_timeout", "connect_timeout", "send_timeout", "max_drain",
+             "limits"}
+
+_FAULT_OF: dict[Reject, int] = {
+    Reject.COUNTER_REPEATED: FAULT_STALE, Reject.COUNTER_STALE: FAULT_STALE,
+    Reject.NON_FINITE: FAULT_NONFINITE, Reject.UNKNOWN_ID: 0, Reject.OTHER_DIRECTION: 0,
+}
+
+
+class CanFaultLimit(TransportError):
+    """A wire counter passed its configured limit: the run must stop (safe output first)."""
+
+
+class CanTransport(Transport):
+    """CE 150 over CAN (python-can + cantools); see the module docstring for settings.
+
+    Parameters
+    ----------
+    clock
+        Monotonic clock [s] (tests inject one).
+
+    Attributes
+    ----------
+    bus_config : dict
+        The python-can configuration actually used (after ``activate``).
+    status : int
+        Status byte of the newest SENSOR frame (bit 0 power, 1/2 stops, 3 sensor fault).
+    device_watchdog_ms : int or None
+        The device's command watchdog, from its heartbeat.
+    """
+
+    name: ClassVar[str] = "can"
+
+    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
+        super().__init__()
+        self._clock = clock
+        self.bus: can.BusABC | None = None
+        self.bus_config: dict[str, Any] = {}
+        self.status = 0
+        self.device_watchdog_ms: int | None = None
+        self.device_state: int | None = None
+
+    # ------------------------------------------------------------------ configure
+    def _configure(self, settings: Mapping[str, Any]) -> None:
+        unknown = sorted(set(settings) - _SETTINGS)
+        if unknown:
+            raise TransportConfigError(
+                f"can transport: unknown setting(s) {', '.join(unknown)}; known: "
+                f"{', '.join(sorted(_SETTINGS))}")
+        self._user: dict[str, Any] = {k: settings[k] for k in ("interface", "channel", "bitrate")
+                                      if settings.get(k) is not None}
+        if "bitrate" in self._user:
+            self._user["bitrate"] = _int_setting(self._user["bitrate"], "bitrate", 1)
+        opts = settings.get("bus_options") or {}
+        if not isinstance(opts, Mapping):
+            raise TransportConfigError(f"can transport: bus_options must be a table, got {opts!r}")
+        self._user.update(opts)
+        self._context = settings.get("config_context")
+        self.codec = CanCodec(settings.get("dbc"))
+        hb_ms = self.codec.cycle_ms.get("HEARTBEAT_HOST") or 50
+        self.heartbeat_s = _time_setting(settings.get("heartbeat_s", hb_ms / 1000.0), "heartbeat_s")
+        self.device_timeout = _time_setting(settings.get("device_timeout", 0.5), "device_timeout")
+        self.connect_timeout = _time_setting(settings.get("connect_timeout", 2.0),
+                                             "connect_timeout")
+        self.send_timeout = _time_setting(settings.get("send_timeout", 0.0), "send_timeout",
+                                          allow_zero=True)
+        self.max_drain = _int_setting(settings.get("max_drain", 256), "max_drain", 1)
+        limits = dict(DEFAULT_LIMITS)
+        given = settings.get("limits") or {}
+        if not isinstance(given, Mapping):
+            raise TransportConfigError(f"can transport: limits must be a table, got {given!r}")
+        for key, value in given.items():
+            if key not in DEFAULT_LIMITS:
+                raise TransportConfigError(
+                    f"can transport: limits.{key} is not a counter; known: "
+                    f"{', '.join(sorted(DEFAULT_LIMITS))}")
+            limits[key] = None if value is None else _int_setting(value, f"limits.{key}", 0)
+        self.limits = {k: v for k, v in limits.items() if v is not None}
+        self.raw_names = ("theta_counts", "psi_counts")
+        self.input_names = ("u1", "u2", "u3")
+        self.safe_output = np.zeros(3)
+        self.checker = FrameChecker(self.codec)
+        self.counters.update(self.checker.counters)
+        self.counters.update(dict.fromkeys(
+            ["tx_frames", "tx_errors", "rx_errors", "superseded", "sensor_fault",
+             "device_heartbeat_lost", "device_bad_frames", "device_timeouts"], 0))
+
+    # ------------------------------------------------------------------ activate
+    def _resolve_config(self) -> dict[str, Any]:
+        try:
+            cfg = dict(can.util.load_config(config=dict(self._user), context=self._context))
+        except can.CanInterfaceNotImplementedError as exc:
+            iface = self._user.get("interface")
+            if iface is None:
+                raise TransportConfigError(
+                    "can transport: no CAN interface configured: give --can-interface (settings "
+                    "key interface), set CAN_INTERFACE, or write a python-can config file "
+                    "(~/.canrc)") from None
+            known = ", ".join(sorted(can.VALID_INTERFACES))
+            raise TransportConfigError(
+                f"can transport: python-can does not know interface {iface!r} ({exc}); "
+                f"known: {known}") from None
+        except (ValueError, TypeError) as exc:
+            raise TransportConfigError(f"can transport: bad python-can settings: {exc}") from None
+        if cfg.get("interface") == "slcan" and "timeout" not in cfg:
+            cfg["timeout"] = 0.0
+        return cfg
+
+    def _activate(self) -> None:
+        cfg = self._resolve_config()
+        self.bus_config = {k: v for k, v in cfg.items() if k != "timing"}
+        where = f"interface {cfg.get('interface')!r} channel {cfg.get('channel')!r}"
+        try:
+            self.bus = can.Bus(ignore_config=True, **cfg)
+        except Exception as exc:  # noqa: BLE001 - backends raise anything; one line for all
+            reason = " ".join(str(exc).split()) or type(exc).__name__
+            raise TransportConfigError(f"can transport: cannot open {where}: {reason}") from None
+        try:
+            self._fd: int | None = self.bus.fileno()
+        except Exception:  # noqa: BLE001 - NotImplementedError or a backend's own error
+            self._fd = None
+        self._hb_counter = 0
+        self._cmd_counter = 0
+        self._host_state = HOST_STATES["inactive"]
+        self._send(self.codec.encode_heartbeat_host(self._host_state, self._next_hb_counter()))
+        # Handshake: wait for the device's heartbeat (its watchdog time comes with it).
+        deadline = self._clock() + self.connect_timeout
+        self._t_device_hb = -math.inf
+        while self._clock() < deadline:
+            try:
+                msg = self.bus.recv(timeout=min(0.05, max(0.0, deadline - self._clock())))
+            except Exception as exc:  # noqa: BLE001
+                self._close_bus()
+                raise TransportError(f"can transport: reading {where} failed: {exc}") from None
+            if msg is None:
+                continue
+            rec = self.checker.check(msg)
+            if isinstance(rec, Heartbeat) and rec.message == "HEARTBEAT_DEVICE":
+                self._on_device_heartbeat(rec)
+                break
+        else:
+            self._close_bus()
+            raise HandshakeError(
+                f"can transport: no HEARTBEAT_DEVICE (0x{self.codec.specs['HEARTBEAT_DEVICE'].frame_id:X}) "
+                f"from the device on {where} within {self.connect_timeout:g} s")
+        self._sync_counters()
+        self._host_state = HOST_STATES["active"]
+        self._next_hb = self._clock()        # the first write sends "active" at once
+        self._hb_lost = False
+
+    # ------------------------------------------------------------------ read
+    def _read(self, sample: Sample) -> None:
+        bus, chk = self.bus, self.checker
+        assert bus is not None
+        newest: SensorFrame | None = None
+        faults = 0
+        rejected = False
+        n = 0
+        while n < self.max_drain:
+            try:
+                msg = bus.recv(timeout=0.0)
+            except Exception as exc:  # noqa: BLE001 - a backend error is counted, not fatal
+                self.counters["rx_errors"] += 1
+                self._last_detail = f"receive failed: {exc}"
+                rejected = True
+                faults |= FAULT_WIRE
+                break
+            if msg is None:
+                if self._fd is not None and select.select([self._fd], [], [], 0.0)[0]:
+                    n += 1                    # an acknowledgement was read, more is waiting
+                    continue
+                break
+            n += 1
+            rec = chk.check(msg)
+            if not rec.accepted:
+                rejected = True
+                faults |= _FAULT_OF.get(rec.reason, FAULT_WIRE)
+                self._last_detail = rec.detail
+                continue
+            if isinstance(rec, SensorFrame):
+                if newest is not None:
+                    self.counters["superseded"] += 1
+                newest = rec
+            elif isinstance(rec, Heartbeat):
+                self._on_device_heartbeat(rec)
+            elif isinstance(rec, DeviceStatus):
+                self.counters["device_bad_frames"] = rec.bad_frames
+                self.counters["device_timeouts"] = rec.timeouts
+        now = self._clock()
+        if newest is not None:
+            self.status = newest.status
+            if newest.status & 0x08:
+                self.counters["sensor_fault"] += 1
+                faults |= FAULT_STALE
+                rejected = True
+                self._last_detail = "SENSOR: sensor fault bit set"
+            else:
+                sample.raw[0] = newest.theta
+                sample.raw[1] = newest.psi
+                sample.seq = chk.seq("SENSOR")
+                sample.t = now
+                sample.fresh = True
+            if newest.status & 0x06:
+                faults |= FAULT_LIMIT
+        if now - self._t_device_hb > self.device_timeout:
+            faults |= FAULT_STALE
+            if not self._hb_lost:
+                self._hb_lost = True
+                self.counters["device_heartbeat_lost"] += 1
+                rejected = True
+                self._last_detail = (f"no HEARTBEAT_DEVICE for more than "
+                                     f"{self.device_timeout:g} s")
+        sample.faults |= faults
+        if n or rejected:
+            self._sync_counters()
+        if rejected:
+            self._check_limits()
+
+    def _on_device_heartbeat(self, rec: Heartbeat) -> None:
+        self._t_device_hb = self._clock()
+        self._hb_lost = False
+        self.device_state = rec.state
+        self.device_watchdog_ms = rec.watchdog_ms
+
+    # ------------------------------------------------------------------ write
+    def _write(self, u: np.ndarray) -> None:
+        self._send(self.codec.encode_command(u, self._cmd_counter))
+        self._cmd_counter = (self._cmd_counter + 1) & 0xFF
+        now = self._clock()
+        if now >= self._next_hb:
+            self._next_hb = max(self._next_hb + self.heartbeat_s, now)
+            self._send(self.codec.encode_heartbeat_host(self._host_state,
+                                                        self._next_hb_counter()))
+
+    def _send(self, msg: can.Message) -> None:
+        assert self.bus is not None
+        try:
+            self.bus.send(msg, timeout=self.send_timeout)
+        except Exception as exc:  # noqa: BLE001 - CanError, OSError (socketcand), serial errors
+            self.counters["tx_errors"] += 1
+            self._last_detail = f"send failed: {' '.join(str(exc).split())}"
+            self._check_limits()
+            return
+        self.counters["tx_frames"] += 1
+
+    def _next_hb_counter(self) -> int:
+        k = self._hb_counter
+        self._hb_counter = (k + 1) & 0xFF
+        return k
+
+    # ------------------------------------------------------------------ stop
+    def _deactivate(self) -> None:
+        if self.bus is None:
+            return
+        self._host_state = HOST_STATES["stopping"]
+        self._send_quietly(self.codec.encode_heartbeat_host(self._host_state,
+                                                            self._next_hb_counter()))
+
+    def _shutdown(self) -> None:
+        self._close_bus()
+
+    def _send_quietly(self, msg: can.Message) -> None:
+        try:
+            assert self.bus is not None
+            self.bus.send(msg, timeout=self.send_timeout)
+            self.counters["tx_frames"] += 1
+        except Exception:  # noqa: BLE001 - on the stop path a lost heartbeat is fine
+            self.counters["tx_errors"] += 1
+
+    def _close_bus(self) -> None:
+        bus, self.bus = self.bus, None
+        if bus is not None:
+            try:
+                bus.shutdown()
+            except Exception as exc:  # noqa: BLE001 - closing must not raise on a stop path
+                self.last_error = exc
+
+    # ------------------------------------------------------------------ counters and limits
+    def _sync_counters(self) -> None:
+        self.counters.update(self.checker.counters)
+
+    def _check_limits(self) -> None:
+        c = self.counters
+        c.update(self.checker.counters)
+        for key, limit in self.limits.items():
+            if c[key] > limit:
+                raise CanFaultLimit(
+                    f"can transport: {key} = {c[key]} passed its limit {limit} (settings "
+                    f"limits.{key}); last: {getattr(self, '_last_detail', '?')}")
+
+
+def _time_setting(value: Any, key: str, allow_zero: bool = False) -> float:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or value < 0 or (value == 0 and not allow_zero):
+        want = ">= 0" if allow_zero else "> 0"
+        raise TransportConfigError(f"can transport: {key} must be a time {want} [s], got {value!r}")
+    return float(value)
+
+
+def _int_setting(value: Any, key: str, minimum: int) -> int:
+    if isinstance(value, str) and value.strip().isdigit():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise TransportConfigError(
+            f"can transport: {key} must be an integer >= {minimum}, got {value!r}")
+    return value
