@@ -226,7 +226,8 @@ def hover_inputs(theta: float, p: Params) -> tuple[float, float]:
     """Main and tail MU that hold ``theta`` at rest (ballast centred, no disturbance).
 
     Elevation: ``tau_1 = tau_g sin theta``.  Azimuth: the tail cancels the reaction torque's DC
-    value, ``tau_2 = K_r u1``.  At 90 deg nominally ``(0.561, 0.0302)``.
+    value, ``tau_2 = K_r u1``.  At 90 deg nominally ``(0.5610, 0.0299)``.  Not clipped: a value
+    beyond 1 MU says the plant cannot hover there.
     """
     u1 = rotor_inverse(p.tau_g * math.sin(theta), p.a1, p.b1)
     u2 = rotor_inverse(p.K_r * u1, p.a2, p.b2)
