@@ -212,7 +212,12 @@ class Runner:
         self.s_ucmd = _opt_slice(lay, "u_cmd_", len(tr.input_names))
         ctl = self.controller
         self.s_m = _opt_slice(lay, "m_", len(ctl.m))
-        self.s_xc = _opt_slice(lay, "xc_", len(ctl.xc))
+        # controller states: the law's, then the sensor's host-side ones (Controller.ss) when it has them
+        ss = getattr(ctl, "ss", None)
+        n_xc, n_ss = len(ctl.xc), (len(ss) if isinstance(ss, np.ndarray) else 0)
+        s_all = _opt_slice(lay, "xc_", n_xc + n_ss)
+        self.s_xc = slice(s_all.start, s_all.start + n_xc) if s_all is not None else None
+        self.s_ss = slice(s_all.start + n_xc, s_all.stop) if s_all is not None and n_ss else None
         self.s_diag = _opt_slice(lay, "", len(ctl.diag))
         x = getattr(tr, "x", None)
         w = getattr(tr, "w", None)
@@ -365,6 +370,8 @@ class Runner:
         for s, src in ((self.s_m, ctl.m), (self.s_xc, ctl.xc), (self.s_diag, ctl.diag), (self.s_ucmd, ctl.u_cmd)):
             if s is not None:
                 row[s] = src if done else math.nan
+        if self.s_ss is not None:
+            row[self.s_ss] = ctl.ss if done else math.nan  # type: ignore[attr-defined]
         y_now = self.y_now
         for j, (kind, idx) in enumerate(self.y_from):
             if kind == "m" and done:

@@ -1,0 +1,202 @@
+"""The plant side of the hardware-in-the-loop emulators, independent of the wire.
+
+A :class:`PlantEmulator` is what a rig's firmware plus the rig itself would be: a real-time loop
+on the same absolute-deadline :class:`~smric_cli.loop.scheduler.Scheduler` as the host, which
+each period
+
+1. takes the newest command from the wire endpoint (:meth:`WireEndpoint.poll_command`),
+2. sends the sample of the plant *now* — the sensor model's raw readings (encoder counts),
+   the tick as sequence number and a status byte (:meth:`WireEndpoint.send_sample`),
+3. advances the :class:`~smric_cli.sim.stepper.PlantStepper` by one period with the input held.
+
+Sampling before the advance gives the one period of transport delay a real device has: the
+host's answer to sample ``k`` is applied from tick ``k + 1``.
+
+Device watchdog: no new command for ``watchdog_s`` (100 ms by default) -> all inputs zero (the
+plant's safe output) until the next command; lapses are counted.  The serial and CAN device
+protocols run their own watchdog too (the firmware contract); this one guards any endpoint.
+
+Status byte (the CE 150 wire contract): bit 0 motor power on, bit 1 elevation on its stop,
+bit 2 azimuth on its stop, bit 3 sensor fault (a non-finite state).  The stop bits come from an
+optional ``stop_flags(x) -> int``.
+
+Endpoints (:class:`WireEndpoint`): :class:`SerialEndpoint` over the serial helper's
+:class:`drivers.serial.device.SerialDevice`, :class:`CanEndpoint` over the CAN helper's
+:class:`drivers.can.device.Ce150CanDevice` (slcan on a pty, socketcand on loopback TCP, or the
+virtual bus); anything with the three methods works.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from smric_cli.loop.clock import Clock, MonotonicClock
+from smric_cli.loop.scheduler import OverrunPolicy, Scheduler
+from smric_cli.loop.stop import StopReason
+
+#: Status byte bits of the CE 150 wire.
+STATUS_POWER = 1
+STATUS_STOP_ELEVATION = 2
+STATUS_STOP_AZIMUTH = 4
+STATUS_SENSOR_FAULT = 8
+
+
+@runtime_checkable
+class WireEndpoint(Protocol):
+    """The device end of a wire, as the emulator's loop sees it."""
+
+    def poll_command(self) -> np.ndarray | None:
+        """Handle incoming frames; the newest command's inputs if one arrived since the last poll, else None.
+
+        An endpoint whose protocol has its own watchdog may return its current output every time.
+        """
+        ...
+
+    def send_sample(self, seq: int, raw: np.ndarray, status: int) -> None:
+        """Send one sample: raw readings (encoder counts), sequence number, status byte."""
+        ...
+
+    def close(self) -> None:
+        """Close the endpoint (the host sees the cable pulled)."""
+        ...
+
+
+class SerialEndpoint:
+    """:class:`WireEndpoint` over :class:`drivers.serial.device.SerialDevice`."""
+
+    def __init__(self, device: Any) -> None:
+        self.device = device
+        self._u = np.zeros(3)
+
+    def poll_command(self) -> np.ndarray | None:
+        cmd = self.device.poll()
+        if cmd is None:
+            return None
+        self._u[:] = cmd.u
+        return self._u
+
+    def send_sample(self, seq: int, raw: np.ndarray, status: int) -> None:
+        self.device.send_sample(int(raw[0]), int(raw[1]), status)
+
+    def close(self) -> None:
+        self.device.close()
+
+
+class CanEndpoint:
+    """:class:`WireEndpoint` over :class:`drivers.can.device.Ce150CanDevice` (its watchdog applies too)."""
+
+    def __init__(self, device: Any) -> None:
+        self.device = device
+
+    def poll_command(self) -> np.ndarray | None:
+        return self.device.command()  # type: ignore[no-any-return]
+
+    def send_sample(self, seq: int, raw: np.ndarray, status: int) -> None:
+        self.device.publish(int(raw[0]), int(raw[1]), status)
+
+    def close(self) -> None:
+        self.device.stop()
+
+
+class PlantEmulator:
+    """A plant model behind a wire endpoint, in real time; see the module docstring.
+
+    Parameters
+    ----------
+    stepper
+        The plant (:class:`smric_cli.sim.stepper.PlantStepper`: ``advance(u)``, ``raw()``, ``x``, ``k``).
+    endpoint
+        The wire.
+    period
+        Device period [s] (the stepper's period).
+    watchdog_s
+        Device watchdog [s]; 0 disables it.
+    stop_flags
+        ``stop_flags(x) -> int``: the stop bits of the status byte.
+    clock
+        Monotonic clock (default: the real one).
+    speed
+        Plant seconds per wall second (``inf``: as fast as possible, for tests).
+
+    Attributes
+    ----------
+    counters : dict of str to int
+        ``ticks``, ``commands``, ``watchdog_lapses``, ``overruns``.
+    """
+
+    def __init__(self, stepper: Any, endpoint: WireEndpoint, period: float, *, watchdog_s: float = 0.1,
+                 stop_flags: Callable[[np.ndarray], int] | None = None, clock: Clock | None = None,
+                 speed: float = 1.0) -> None:
+        if not watchdog_s >= 0:
+            raise ValueError(f"watchdog_s must be >= 0, got {watchdog_s}")
+        self.stepper = stepper
+        self.endpoint = endpoint
+        self.period = float(period)
+        self.watchdog_s = float(watchdog_s)
+        self.stop_flags = stop_flags
+        self.clock: Clock = clock or MonotonicClock()
+        self.speed = speed
+        n_u = len(stepper.u)
+        self.u = np.zeros(n_u)
+        self.safe = np.zeros(n_u)
+        self.counters = {"ticks": 0, "commands": 0, "watchdog_lapses": 0, "overruns": 0}
+        self._t_cmd = -math.inf
+        self._timed_out = True  # no command yet: inputs zero
+        self._stop = threading.Event()
+        self.scheduler: Scheduler | None = None
+
+    def stop(self) -> None:
+        """Ask the loop to end at its next tick (from a signal handler or another thread)."""
+        self._stop.set()
+
+    def _tick(self, k: int, t: float, dt: float) -> StopReason | None:
+        if self._stop.is_set():
+            return StopReason.INTERRUPT
+        cmd = self.endpoint.poll_command()
+        if cmd is not None:
+            np.clip(cmd, -1.0, 1.0, out=self.u)
+            self._t_cmd = t
+            self._timed_out = False
+            self.counters["commands"] += 1
+        elif self.watchdog_s > 0 and not self._timed_out and t - self._t_cmd > self.watchdog_s:
+            self.u[:] = self.safe
+            self._timed_out = True
+            self.counters["watchdog_lapses"] += 1
+        st = self.stepper
+        raw = st.raw()
+        x = st.x
+        status = STATUS_POWER
+        finite = True
+        for i in range(len(x)):
+            if not math.isfinite(x[i]):
+                finite = False
+                break
+        if not finite:
+            status |= STATUS_SENSOR_FAULT
+        elif self.stop_flags is not None:
+            status |= self.stop_flags(x)
+        self.endpoint.send_sample(k, raw if finite else np.zeros_like(raw), status)
+        st.advance(self.u)
+        self.counters["ticks"] += 1
+        return None
+
+    def run(self, n_ticks: int | None = None) -> StopReason:
+        """Serve until :meth:`stop` (or ``n_ticks``); the plant's inputs are zero afterwards."""
+        sch = Scheduler(self.period, n_ticks=n_ticks, clock=self.clock, policy=OverrunPolicy(0, 0),
+                        speed=self.speed)
+        self.scheduler = sch
+        try:
+            reason = sch.run(self._tick)
+        finally:
+            self.u[:] = self.safe
+            self.counters["overruns"] = sch.overruns
+        return reason
+
+    def close(self) -> None:
+        """Close the endpoint."""
+        self.endpoint.close()

@@ -1,0 +1,269 @@
+"""One real-time run assembled from a config: transport, controller tick, safety, scheduler, log.
+
+:func:`prepare` checks everything that can be checked before the plant moves (the loop settings,
+the transport name and settings, the log folder and its free space, the safety limits, the RT
+settings) and builds the pieces; :meth:`RealtimeRun.execute` applies the RT settings, runs the
+:class:`~smric_cli.loop.runner.Runner`, undoes the RT settings and finalises the log with the stop
+reason, the loop statistics and the RT records in its metadata.
+
+Config sections read here (beside those of ``smric sim``)::
+
+    [loop]       rate [Hz] (or controller.period), speed (1, K or "max"), max_consecutive_overruns,
+                 max_total_overruns, status_interval [s], flush_interval [s]
+    [rt]         priority, mlock, cpus, timer_slack_ns, spin, gc     (smric_cli.loop.rt)
+    [safety]     u_min, u_max, slew, envelope, margin, watchdog_periods   (smric_cli.loop.safety)
+    [transport]  settings handed to the transport's configure()
+    [sensor]     the sensor model (smric_cli.sensors)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from drivers.base import Transport, TransportError
+from smric_cli import registry
+from smric_cli.config import Run
+from smric_cli.errors import ConfigError
+from smric_cli.loop.clock import Clock, MonotonicClock
+from smric_cli.loop.rt import RtSession, RtSettings
+from smric_cli.loop.runner import LiveStatus, Runner, RunResult
+from smric_cli.loop.safety import Safety, safety_config
+from smric_cli.loop.scheduler import OverrunPolicy, Scheduler
+from smric_cli.loop.stop import StopReason
+from smric_cli.validate import number
+
+#: Sections of a run config that ``smric sim`` does not read.
+RUN_SECTIONS = ("loop", "rt", "safety", "transport", "sensor")
+#: Fastest rate a Python loop can keep at all [Hz]: a tick costs tens of microseconds.
+MAX_RATE = 20_000.0
+_LOOP_KEYS = {"rate", "speed", "max_consecutive_overruns", "max_total_overruns", "status_interval",
+              "flush_interval"}
+
+
+def parse_speed(value: Any, where: str = "--speed") -> float:
+    """``1``, ``K`` (a positive number) or ``"max"`` (``inf``): plant seconds per wall second."""
+    if isinstance(value, str):
+        if value.strip().lower() == "max":
+            return math.inf
+        try:
+            value = float(value)
+        except ValueError:
+            raise ConfigError(f"expected a positive number or 'max', got {value!r}", where) from None
+    return number(value, where, positive=True)
+
+
+def parse_rate(value: Any, where: str = "--rate") -> float:
+    """A loop rate [Hz]: positive, finite, at most :data:`MAX_RATE`."""
+    rate = number(value, where, positive=True)
+    if rate > MAX_RATE:
+        raise ConfigError(f"{rate:g} Hz is faster than this loop can keep (a Python tick costs tens of "
+                          f"microseconds); at most {MAX_RATE:g} Hz", where)
+    return rate
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """Resolved ``[loop]`` settings."""
+
+    period: float
+    duration: float
+    speed: float
+    policy: OverrunPolicy
+    status_interval: float = 0.25
+    flush_interval: float = 0.5
+
+    @property
+    def n_ticks(self) -> int:
+        return int(round(self.duration / self.period)) + 1
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"rate": 1.0 / self.period, "period": self.period, "duration": self.duration,
+                "speed": "max" if math.isinf(self.speed) else self.speed, "ticks": self.n_ticks,
+                "overrun_policy": {"skip": True, "max_consecutive": self.policy.max_consecutive,
+                                   "max_total": self.policy.max_total},
+                "status_interval": self.status_interval, "flush_interval": self.flush_interval}
+
+
+def loop_settings(table: Mapping[str, Any], run: Run, *, rate: float | None = None,
+                  duration: float | None = None, speed: Any = None, origin: str = "config") -> LoopSettings:
+    """``[loop]`` resolved against the run (its period and duration) and the CLI options."""
+    extra = set(table) - _LOOP_KEYS
+    if extra:
+        raise ConfigError(f"unknown key(s) {', '.join(sorted(extra))}; known: {', '.join(sorted(_LOOP_KEYS))}",
+                          f"{origin}:loop")
+    if rate is None and "rate" in table:
+        rate = parse_rate(table["rate"], f"{origin}:loop.rate")
+    elif rate is not None:
+        rate = parse_rate(rate)
+    period = 1.0 / rate if rate is not None else run.scenario.period
+    if duration is not None:
+        dur = number(duration, "--duration", positive=True)
+    else:
+        dur = run.scenario.duration
+    spd = parse_speed(speed if speed is not None else table.get("speed", 1.0),
+                      "--speed" if speed is not None else f"{origin}:loop.speed")
+    pol = OverrunPolicy(
+        int(number(table.get("max_consecutive_overruns", 10), f"{origin}:loop.max_consecutive_overruns",
+                   nonneg=True, integer=True)),
+        int(number(table.get("max_total_overruns", 0), f"{origin}:loop.max_total_overruns",
+                   nonneg=True, integer=True)))
+    status = number(table.get("status_interval", 0.25), f"{origin}:loop.status_interval", positive=True)
+    flush = number(table.get("flush_interval", 0.5), f"{origin}:loop.flush_interval", positive=True)
+    if flush > 1.0:
+        raise ConfigError(f"must be at most 1 s (a crash may lose one interval of rows), got {flush}",
+                          f"{origin}:loop.flush_interval")
+    return LoopSettings(period=period, duration=dur, speed=spd, policy=pol, status_interval=status,
+                        flush_interval=flush)
+
+
+def split_run_sections(cfg: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(sim_config, run_sections)``: the sections :func:`smric_cli.config.build_run` reads, and ours."""
+    sim_cfg = {k: v for k, v in cfg.items() if k not in RUN_SECTIONS}
+    ours = {k: cfg[k] for k in RUN_SECTIONS if k in cfg}
+    for k, v in ours.items():
+        if not isinstance(v, Mapping):
+            raise ConfigError("must be a table", k)
+    return sim_cfg, ours
+
+
+@dataclass
+class RealtimeRun:
+    """The pieces of one run, ready to :meth:`execute`."""
+
+    run: Run
+    loop: LoopSettings
+    transport: Transport
+    runner: Runner
+    sink: Any
+    rt: RtSession
+    log_path: Path
+    meta: dict[str, Any]
+
+    def execute(self) -> tuple[RunResult, Path]:
+        """RT settings on, run, RT settings off, log finalised with the stop reason; ``(result, log)``."""
+        self.rt.apply()
+        try:
+            result = self.runner.run()
+        finally:
+            self.rt.restore()
+        meta = {"rt": self.rt.as_metadata(), **result.as_metadata(),
+                "completed": result.reason is StopReason.END,
+                "message": "" if result.reason is StopReason.END else f"{result.reason.description}: {result.detail}"}
+        path = self.sink.close(meta)
+        return result, Path(path)
+
+
+def prepare(run: Run, sections: Mapping[str, Any], transport_name: str, *, out: Path,
+            transport_settings: Mapping[str, Any] | None = None, rate: float | None = None,
+            duration: float | None = None, speed: Any = None, clock: Clock | None = None,
+            status: Callable[[LiveStatus], None] | None = None, handle_signals: bool = True,
+            log_name: str | None = None) -> RealtimeRun:
+    """Check and build a run; nothing moves and nothing is written but the log folder's probe.
+
+    Raises
+    ------
+    ConfigError, UnknownNameError, TransportError, LogWriteError
+        Bad input, found before the run starts (one line each).
+    """
+    from smric_cli.controllers.tick import Controller
+    from smric_cli.logs.journal import JournalWriter, check_writable, estimate_bytes
+    from smric_cli.logs.schema import log_schema, metadata
+    from smric_cli.sensors import build_sensor
+    from smric_cli.signals import table
+
+    origin = str(run.config.get("origin", "config"))
+    plant, law, sc = run.plant, run.law, run.scenario
+    ls = loop_settings(dict(sections.get("loop", {})), run, rate=rate, duration=duration, speed=speed, origin=origin)
+    rt_settings = RtSettings.from_mapping(dict(sections.get("rt", {})))
+    sensor = build_sensor(plant, sections.get("sensor"), where=f"{origin}:sensor")
+    cls = registry.load("transports", transport_name)
+    if not (isinstance(cls, type) and issubclass(cls, Transport)):
+        raise ConfigError(f"transport {transport_name!r} is not a drivers.base.Transport", "--transport")
+    lockstep = math.isinf(ls.speed)
+    if lockstep and transport_name != "sim":
+        raise ConfigError("--speed max runs only on the sim transport (a real plant runs in real time)", "--speed")
+    if not lockstep and ls.speed != 1.0 and transport_name != "sim":
+        raise ConfigError("--speed other than 1 runs only on the sim transport", "--speed")
+    ctl = Controller(plant, law, sensor, ls.period, sc.substeps)
+    warm_up(ctl, len(sensor.raw_names), 3 * len(plant.outputs))
+    period = ctl.nominal_dt  # exactly the simulation's period (bit-identical lockstep)
+    n_ticks = ls.n_ticks
+    clock = clock or MonotonicClock(spin=rt_settings.spin)
+    settings: dict[str, Any] = {**dict(sections.get("transport", {})), **dict(transport_settings or {})}
+    if transport_name == "sim":
+        settings.update(plant=plant, law=law, period=ls.period, substeps=sc.substeps, params=sc.params,
+                        x0=sc.x0, disturbances=sc.disturbances, sensor=sensor, speed=ls.speed, clock=clock,
+                        n_ticks=n_ticks)
+    transport: Transport = cls()
+    transport.configure(settings)
+    try:
+        if transport.input_names != tuple(plant.inputs):
+            raise TransportError(f"transport {transport_name!r} carries inputs {transport.input_names}, "
+                                 f"the plant has {plant.inputs}")
+        if len(transport.raw_names) != len(sensor.raw_names):
+            raise TransportError(f"transport {transport_name!r} gives raw readings {transport.raw_names}, "
+                                 f"the sensor model expects {sensor.raw_names}")
+        cfg = safety_config(dict(sections.get("safety", {})), inputs=plant.inputs, u_min=plant.u_min,
+                            u_max=plant.u_max, outputs=plant.outputs, measurements=sensor.measurements,
+                            params=plant.params, where=f"{origin}:safety")
+        safety = Safety(cfg, sensor.measurements, period)
+        # the simulation's reference table (same times, so lockstep runs match it bit for bit)
+        refs = np.ascontiguousarray(table(sc.references, np.arange(n_ticks) * ls.period, orders=3))
+        known_truth = transport_name == "sim"
+        log_plant = dataclasses.replace(plant, measurements=tuple(sensor.measurements))
+        log_law = dataclasses.replace(law, states=tuple(ctl.states))
+        schema = log_schema(log_plant, log_law, states=known_truth, disturbances=known_truth,
+                            raw=transport.raw_names, counters=tuple(transport.counters), seq=True,
+                            units={r: "count" for r in transport.raw_names if r.endswith("_counts")})
+        out = check_writable(out, estimate_bytes(n_ticks, schema.width))
+        name = log_name or f"{law.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+        path = out / f"{name}.parquet"
+        run_config = {**run.config, **{k: v for k, v in sections.items()}}
+        meta = metadata(plant, law, run_config, params=sc.params, period=period, kind="run",
+                        transport={"name": transport_name, "settings": _plain(settings),
+                                   "raw_names": list(transport.raw_names),
+                                   "input_names": list(transport.input_names),
+                                   "safe_output": transport.safe_output.tolist()},
+                        report=run.report, completed=None,
+                        loop=ls.as_dict(), safety=cfg.as_dict(), sensor=sensor.describe(),
+                        rt={k: {"asked": v} for k, v in dataclasses.asdict(rt_settings).items()})
+        capacity = max(4096, int(4 * ls.flush_interval / ls.period * (1.0 if lockstep else ls.speed)) + 1)
+        sink = JournalWriter(path, schema, meta, capacity_rows=capacity, flush_interval=ls.flush_interval)
+    except BaseException:
+        transport.shutdown()
+        raise
+    sch = Scheduler(period, n_ticks=n_ticks, clock=clock, policy=ls.policy, speed=ls.speed,
+                    idle_interval=ls.status_interval)
+    runner = Runner(transport, ctl, safety, sch, refs, sink, schema, log_plant, status=status,
+                    sink_capacity=capacity, handle_signals=handle_signals)
+    return RealtimeRun(run=run, loop=ls, transport=transport, runner=runner, sink=sink,
+                       rt=RtSession(rt_settings), log_path=path, meta=meta)
+
+
+def warm_up(ctl: Any, n_raw: int, n_ref: int) -> None:
+    """One throw-away tick, then reset: compiling the tick must not happen in the first period."""
+    ctl.step(0.0, ctl.nominal_dt, np.zeros(n_raw), np.zeros(n_ref))
+    ctl.reset()
+
+
+def _plain(settings: Mapping[str, Any]) -> dict[str, Any]:
+    """Transport settings as the metadata can hold them (objects by name)."""
+    out: dict[str, Any] = {}
+    for k, v in settings.items():
+        if isinstance(v, (str, int, float, bool)) or v is None:
+            out[k] = v
+        elif isinstance(v, np.ndarray):
+            out[k] = v.tolist()
+        elif isinstance(v, (list, tuple)) and all(isinstance(i, (str, int, float)) for i in v):
+            out[k] = list(v)
+        else:
+            out[k] = getattr(v, "name", type(v).__name__)
+    return out

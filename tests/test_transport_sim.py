@@ -1,0 +1,107 @@
+"""The sim transport: lockstep runs equal ``smric sim`` bit for bit; real-time plant time follows the clock."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from drivers.base import Lifecycle
+from drivers.sim import SimTransport
+from smric_cli.config import build_run, load_config
+from smric_cli.kernels import HAVE_NUMBA
+from smric_cli.loop.clock import FakeClock
+from smric_cli.loop.session import prepare, split_run_sections
+from smric_cli.loop.stop import StopReason
+from smric_cli.sim.engine import simulate
+
+pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="the stepper and the tick run the compiled module")
+
+
+def example_run(duration: float = 6.0, controller: str = "ric-ismc"):  # type: ignore[no-untyped-def]
+    cfg, origin = load_config("example")
+    cfg["sim"]["duration"] = duration  # through the disturbance onset at 4 s
+    sim_cfg, sections = split_run_sections(cfg)
+    return build_run(sim_cfg, origin, controller), sections
+
+
+def columns(path: Path, prefix: str, names: tuple[str, ...]) -> np.ndarray:
+    tab = pq.read_table(path)
+    return np.column_stack([tab.column(f"{prefix}{n}").to_numpy() for n in names])
+
+
+def test_speed_max_is_bit_identical_to_smric_sim(tmp_path: Path) -> None:
+    run, sections = example_run()
+    rr = prepare(run, sections, "sim", out=tmp_path, speed="max", handle_signals=False, log_name="run")
+    result, path = rr.execute()
+    assert result.reason is StopReason.END and result.exit_code == 0
+    resp = simulate(run.plant, run.law, run.scenario)
+    np.testing.assert_array_equal(columns(path, "u_", run.plant.inputs), resp.u)
+    np.testing.assert_array_equal(columns(path, "x_", run.plant.states), resp.x)
+    np.testing.assert_array_equal(columns(path, "xc_", run.law.states), resp.xc[:, :len(run.law.states)])
+    tab = pq.read_table(path)
+    assert tab.num_rows == len(resp.t) == result.rows
+    assert np.all(tab.column("fault").to_numpy() == 0)
+    assert result.safe_output_written and rr.transport.state is Lifecycle.FINALIZED
+
+
+def configured(clock: FakeClock, speed: float = 1.0) -> SimTransport:
+    run, _ = example_run(1.0)
+    tr = SimTransport()
+    sc = run.scenario
+    tr.configure({"plant": run.plant, "law": run.law, "period": sc.period, "substeps": sc.substeps,
+                  "params": sc.params, "x0": sc.x0, "disturbances": sc.disturbances, "speed": speed,
+                  "clock": clock, "n_ticks": 100})
+    tr.activate()
+    return tr
+
+
+def test_real_time_plant_follows_the_clock() -> None:
+    clock = FakeClock(50.0)
+    tr = configured(clock)
+    P = tr.period
+    s = tr.read()
+    assert s.fresh and s.seq == 0
+    clock.advance(P * 1.2)  # a late wake (< P/2) still reads plant tick 1
+    assert tr.read().seq == 1
+    s = tr.read()  # no time passed: nothing new
+    assert not s.fresh and s.seq == 1
+    clock.advance(P * 1.8)  # total 3.0 P: tick 2 was skipped by the loop, the plant went on
+    s = tr.read()
+    assert s.fresh and s.seq == 3 and tr.counters["held_ticks"] == 1
+    assert tr.plant_time == pytest.approx(3 * P)
+    tr.shutdown()
+
+
+def test_speed_k_runs_k_plant_periods_per_wall_period() -> None:
+    clock = FakeClock()
+    tr = configured(clock, speed=4.0)
+    P = tr.period
+    tr.read()
+    clock.advance(P)
+    assert tr.read().seq == 4
+    tr.shutdown()
+
+
+def test_input_is_held_and_safe_output_is_zero() -> None:
+    clock = FakeClock()
+    tr = configured(clock, speed=math.inf)
+    assert tr.safe_output.tolist() == [0.0, 0.0]
+    tr.read()
+    tr.write(np.array([1.0, -1.0]))
+    x_before = tr.x.copy()
+    tr.read()
+    assert tr.x[2] > x_before[2]  # x3' = x4 + b1 u1: u1 = 1 held over the period
+    assert tr.w.shape == (2,)
+    tr.shutdown()
+    assert tr.state is Lifecycle.FINALIZED
+
+
+def test_missing_settings() -> None:
+    from drivers.base import TransportConfigError
+
+    with pytest.raises(TransportConfigError, match="missing setting"):
+        SimTransport().configure({"plant": None})
