@@ -235,7 +235,7 @@ class SlcanDevice(WireDevice):
                 return _ERR
             data = b""
         else:
-            if len(body) != 2 * dlc or not _is_hex(body):
+            if len(body) != 2 * dlc or (body and not _is_hex(body)):
                 self.counters["rx_malformed"] += 1
                 return _ERR
             data = bytes.fromhex(body)

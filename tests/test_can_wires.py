@@ -1,0 +1,438 @@
+"""CAN over the emulated wires: python-can's slcan on a pty, socketcand on 127.0.0.1, virtual.
+
+The host side is unmodified python-can (``can.Bus``) or :class:`CanTransport` on top of it;
+the device side is ours.  No sleeps stand in for synchronisation: every wait polls a
+condition with a generous deadline.
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+import pytest
+
+from drivers.base import HandshakeError, Lifecycle, TransportConfigError
+from drivers.can import (
+    DEFAULT_DBC,
+    CanDatabaseError,
+    CanFaultLimit,
+    CanTransport,
+    Ce150CanDevice,
+    FaultConfig,
+    SlcanDevice,
+    SocketcandServer,
+    VirtualDevice,
+    WireDevice,
+)
+from smric_cli.errors import ConfigError
+
+WAIT = 10.0                      # generous deadline for anything that should take milliseconds
+_channels = itertools.count()
+
+
+def _until(cond: Callable[[], Any], what: str, timeout: float = WAIT) -> Any:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.0005)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _settings(wire: WireDevice, **extra: Any) -> dict[str, Any]:
+    if isinstance(wire, SlcanDevice):
+        base = {"interface": "slcan", "channel": wire.channel, "bitrate": 500000,
+                "bus_options": {"sleep_after_open": 0}}
+    elif isinstance(wire, SocketcandServer):
+        base = {"interface": "socketcand", "channel": "can0",
+                "bus_options": {"host": wire.address[0], "port": wire.address[1]}}
+    else:
+        base = {"interface": "virtual", "channel": wire.channel}
+    return {**base, **extra}
+
+
+class _Plant:
+    """A device loop in a thread: applies the command, publishes counts from it."""
+
+    def __init__(self, dev: Ce150CanDevice, period: float = 0.001) -> None:
+        self.dev, self.period = dev, period
+        self.applied: list[np.ndarray] = []
+        self._stop = threading.Event()
+        self._th = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        k = 0
+        while not self._stop.is_set():
+            u = self.dev.command()
+            self.applied.append(u.copy())
+            self.dev.publish(int(round(1000 * u[0])), k, 0x01)
+            k += 1
+            self._stop.wait(self.period)
+
+    def __enter__(self) -> _Plant:
+        self._th.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._th.join(5)
+
+
+def _wire(kind: str, faults: FaultConfig | None = None, **kw: Any) -> WireDevice:
+    if kind == "slcan":
+        return SlcanDevice(faults=faults, **kw)
+    if kind == "socketcand":
+        return SocketcandServer(faults=faults, **kw)
+    return VirtualDevice(faults=faults, channel=f"test-{next(_channels)}", **kw)
+
+
+# ---------------------------------------------------------------------- plain python-can
+def test_plain_python_can_slcan_on_the_pty_both_ways() -> None:
+    with SlcanDevice() as dev:
+        bus = can.Bus(interface="slcan", channel=dev.channel, sleep_after_open=0,
+                      bitrate=250000, ignore_config=True)
+        try:
+            _until(lambda: dev.is_open, "the host's O")
+            assert dev.bitrate == 250000
+            assert bus.get_version(2) == (10, 13)
+            assert bus.get_serial_number(2) == "C150"
+            bus.send(can.Message(arbitration_id=0x123, data=b"\x01\xab", is_extended_id=False))
+            bus.send(can.Message(arbitration_id=0x1ABCDE0, data=b"", is_extended_id=True))
+            got = [dev.recv(WAIT), dev.recv(WAIT)]
+            assert [(m.arbitration_id, bytes(m.data), m.is_extended_id) for m in got] == [
+                (0x123, b"\x01\xab", False), (0x1ABCDE0, b"", True)]
+            dev.send(can.Message(arbitration_id=0x121, data=bytes(range(8)), is_extended_id=False))
+            dev.send(can.Message(arbitration_id=0x1FFFFFFF, data=b"\xff", is_extended_id=True))
+            rx = [_until(lambda: bus.recv(0.05), "a frame"), _until(lambda: bus.recv(0.05), "2nd")]
+            assert [(m.arbitration_id, bytes(m.data)) for m in rx] == [
+                (0x121, bytes(range(8))), (0x1FFFFFFF, b"\xff")]
+        finally:
+            bus.shutdown()
+        _until(lambda: not dev.is_open, "the host's C")
+
+
+def test_slcan_answers_the_lawicel_command_set() -> None:
+    with SlcanDevice() as dev:
+        assert dev._command("S6") == b"\r" and dev.bitrate == 500000
+        assert dev._command("t1232AB") == b"\a"          # not open yet
+        assert dev._command("O") == b"\r"
+        assert dev._command("S4") == b"\a"               # no bitrate change while open
+        assert dev._command("t1232ABCD") == b"z\r"
+        assert dev._command("T000001230") == b"Z\r"
+        assert dev._command("t12") == b"\a" and dev._command("t1239") == b"\a"
+        assert dev._command("t123201") == b"\a"          # 2 bytes announced, 1 given
+        assert dev._command("d1230") == b"\a"            # CAN FD refused
+        assert dev._command("F") == b"F00\r"
+        assert dev._command("C") == b"\r" and not dev.is_open
+        assert dev.counters["rx_malformed"] == 3
+
+
+def test_plain_python_can_socketcand_both_ways_with_error_frames() -> None:
+    with SocketcandServer() as dev:
+        host, port = dev.address
+        assert host == "127.0.0.1" and port > 0
+        bus = can.Bus(interface="socketcand", channel="can0", host=host, port=port,
+                      ignore_config=True)
+        try:
+            bus.send(can.Message(arbitration_id=0x120, data=b"\x00\x10\xff", is_extended_id=False))
+            m = dev.recv(WAIT)
+            assert (m.arbitration_id, bytes(m.data)) == (0x120, b"\x00\x10\xff")
+            _until(dev.host_attached.is_set, "raw mode")
+            dev.send(can.Message(arbitration_id=0x121, data=b"\x01\x02", is_extended_id=False))
+            dev.send(can.Message(arbitration_id=0x40, is_error_frame=True, is_extended_id=True))
+            rx = [_until(lambda: bus.recv(0.05), "a frame"), _until(lambda: bus.recv(0.05), "2nd")]
+            assert (rx[0].arbitration_id, bytes(rx[0].data), rx[0].is_extended_id) == (
+                0x121, b"\x01\x02", False)
+            assert rx[1].is_error_frame and rx[1].arbitration_id == 0x40
+        finally:
+            bus.shutdown()
+
+
+def test_socketcand_wrong_channel_is_a_clear_config_error() -> None:
+    with SocketcandServer(channel="can0") as dev:
+        tr = CanTransport()
+        tr.configure({"interface": "socketcand", "channel": "vcan9",
+                      "bus_options": {"host": dev.address[0], "port": dev.address[1]}})
+        with pytest.raises(TransportConfigError, match="could not open bus vcan9") as err:
+            tr.activate()
+        assert "\n" not in str(err.value)
+        tr.shutdown()
+
+
+# ---------------------------------------------------------------------- CanTransport, each wire
+@pytest.mark.parametrize("kind", ["virtual", "slcan", "socketcand"])
+def test_transport_closed_loop_frames_both_ways(kind: str) -> None:
+    wire = _wire(kind)
+    dev = Ce150CanDevice(wire).start()
+    try:
+        with _Plant(dev) as plant:
+            tr = CanTransport()
+            tr.configure(_settings(wire))
+            tr.activate()
+            assert tr.device_watchdog_ms == 100
+            u = np.array([0.25, -0.5, 1.0])
+            fresh = []
+            deadline = time.monotonic() + WAIT
+            while len(fresh) < 50 and time.monotonic() < deadline:
+                tr.write(u)
+                s = tr.read()
+                if s.fresh:
+                    fresh.append((s.seq, s.raw.copy()))
+                time.sleep(0.0005)
+            assert len(fresh) == 50
+            seqs = [q for q, _ in fresh]
+            assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+            # the device applied our command, and reports it back in theta (1000 * u1)
+            _until(lambda: fresh[-1][1][0] == 250.0 or tr.read().raw[0] == 250.0, "u1 echoed")
+            assert np.allclose(plant.applied[-1], u, atol=1e-4)
+            assert tr.status == 0x01
+            tr.deactivate()
+            _until(lambda: not dev.command().any(), "zero MU after the host's stop")
+            tr.shutdown()
+            tr.shutdown()                                  # twice is fine
+            assert tr.state is Lifecycle.FINALIZED
+        c = tr.counters
+        bad = {k: c[k] for k in ("bad_checksum", "wrong_dlc", "counter_stale", "unknown_id",
+                                 "tx_errors", "rx_errors")}
+        assert not any(bad.values()), bad
+        assert dev.checker.counters["accepted"] > 50
+    finally:
+        dev.stop()
+
+
+def test_device_watchdog_zeroes_the_inputs() -> None:
+    now = [0.0]
+    wire = _wire("virtual")
+    dev = Ce150CanDevice(wire, clock=lambda: now[0]).start()
+    try:
+        host = can.Bus(interface="virtual", channel=wire.channel, ignore_config=True)
+        host.send(dev.codec.encode_command((0.5, 0.5, -0.5), 0))
+        _until(lambda: dev.command().any(), "command applied")
+        now[0] = 0.099
+        assert np.allclose(dev.command(), [0.5, 0.5, -0.5])
+        now[0] = 0.2                                          # 100 ms without a command
+        assert not dev.command().any() and dev.state == "watchdog_safe" and dev.timeouts == 1
+        host.shutdown()
+    finally:
+        dev.stop()
+
+
+# ---------------------------------------------------------------------- fault injection
+def _faulty_session(faults: FaultConfig, n: int = 300, **settings: Any
+                    ) -> tuple[CanTransport, Ce150CanDevice]:
+    """A virtual wire with faults; the test thread publishes ``n`` samples, the host drains."""
+    wire = _wire("virtual", faults)
+    dev = Ce150CanDevice(wire, heartbeat_s=1e9).start()   # heartbeats by hand: deterministic
+    tr = CanTransport()
+    tr.configure(_settings(wire, limits=dict.fromkeys(
+        ["bad_checksum", "counter_repeated", "counter_stale", "lost_frames", "error_frames",
+         "bus_off", "wrong_dlc", "device_heartbeat_lost"]), **settings))
+    beat = threading.Event()
+
+    def beats() -> None:     # until the host is up, keep the device's heartbeat coming
+        while not beat.is_set():
+            dev._next_hb = -np.inf
+            dev.heartbeat()
+            beat.wait(0.01)
+    th = threading.Thread(target=beats, daemon=True)
+    th.start()
+    tr.activate()
+    beat.set()
+    th.join()
+    before = tr.counters["rx_frames"]
+    sent = 0
+    for k in range(n):
+        dev.publish(k, -k, 0x01)
+        sent += 1
+    inj = wire.faults.counters
+    expect = sent - inj["dropped"] + inj["duplicated"] + inj["error_frames"]
+    _until(lambda: tr.read() and tr.counters["rx_frames"] - before >= expect, "all frames")
+    return tr, dev
+
+
+def test_each_injected_fault_shows_in_the_transport_counters() -> None:
+    tr, dev = _faulty_session(FaultConfig(corrupt=0.1, seed=1))
+    inj = dev.wire.faults.counters
+    assert inj["corrupted"] > 5 and tr.counters["bad_checksum"] == inj["corrupted"]
+    dev.stop(), tr.shutdown()
+
+    tr, dev = _faulty_session(FaultConfig(duplicate=0.1, seed=2))
+    inj = dev.wire.faults.counters
+    assert inj["duplicated"] > 5 and tr.counters["counter_repeated"] == inj["duplicated"]
+    dev.stop(), tr.shutdown()
+
+    tr, dev = _faulty_session(FaultConfig(drop=0.1, seed=3))
+    inj = dev.wire.faults.counters
+    assert 5 < tr.counters["lost_frames"] <= inj["dropped"]
+    assert tr.counters["counter_skipped"] > 0
+    dev.stop(), tr.shutdown()
+
+    tr, dev = _faulty_session(FaultConfig(error_frame=0.05, seed=4))
+    inj = dev.wire.faults.counters
+    assert inj["error_frames"] > 3
+    assert tr.counters["error_frames"] == tr.counters["bus_off"] == inj["error_frames"]
+    dev.stop(), tr.shutdown()
+
+    tr, dev = _faulty_session(FaultConfig(delay=0.05, delay_s=0.003, seed=5), n=600)
+    inj = dev.wire.faults.counters
+    assert inj["delayed"] > 5 and tr.counters["counter_stale"] > 0
+    dev.stop(), tr.shutdown()
+
+    tr, dev = _faulty_session(FaultConfig(freeze_at=0.0, seed=6), n=100)
+    assert dev.wire.faults.counters["frozen"] == 99
+    assert tr.counters["counter_repeated"] == 99
+    dev.stop(), tr.shutdown()
+
+
+def test_fault_past_its_limit_stops_with_a_clear_reason() -> None:
+    wire = _wire("virtual", FaultConfig(corrupt=1.0, seed=0))
+    dev = Ce150CanDevice(wire)
+    dev.start()
+    tr = CanTransport()
+    tr.configure(_settings(wire, limits={"bad_checksum": 3}, connect_timeout=0.3))
+    # every heartbeat is corrupted too: the handshake itself fails, clearly
+    stop = threading.Event()
+    th = threading.Thread(target=lambda: [dev.heartbeat() or stop.wait(0.01)
+                                          for _ in iter(stop.is_set, True)], daemon=True)
+    dev.heartbeat_s = 0.0
+    th.start()
+    with pytest.raises(HandshakeError, match="no HEARTBEAT_DEVICE"):
+        tr.activate()
+    stop.set()
+    th.join()
+    tr.shutdown()
+    dev.stop()
+
+    tr, dev = _faulty_session(FaultConfig(), n=0)
+    tr.limits["bad_checksum"] = 3
+    data = bytearray(dev.codec.encode_sensor(0, 0, 0, 1).data)
+    data[5] ^= 0x10
+    for _ in range(4):
+        dev.wire.send(can.Message(arbitration_id=0x121, data=bytes(data), is_extended_id=False))
+    with pytest.raises(CanFaultLimit, match=r"bad_checksum = 4 passed its limit 3") as err:
+        _until(lambda: tr.read() and False, "the limit", timeout=WAIT)
+    assert "SENSOR: checksum" in str(err.value)
+    tr.shutdown()
+    dev.stop()
+
+
+@pytest.mark.parametrize("kind,mode", [("virtual", "silent"), ("socketcand", "close"),
+                                       ("slcan", "close")])
+def test_pulled_cable_is_a_lost_device_heartbeat(kind: str, mode: str) -> None:
+    offset = [0.0]
+    wire = _wire(kind, FaultConfig(disconnect_mode=mode))
+    dev = Ce150CanDevice(wire).start()
+    try:
+        with _Plant(dev):
+            tr = CanTransport(clock=lambda: time.monotonic() + offset[0])
+            tr.configure(_settings(wire))
+            tr.activate()
+            _until(lambda: tr.read().fresh, "a sample")
+            wire.disconnect()
+            offset[0] = 1.0                     # the host's clock: past device_timeout
+            with pytest.raises(CanFaultLimit, match="device_heartbeat_lost|rx_errors") as err:
+                _until(lambda: tr.write(np.zeros(3)) or tr.read() and False, "the stop")
+            assert "\n" not in str(err.value)
+            tr.shutdown()
+            assert tr.state is Lifecycle.FINALIZED
+    finally:
+        dev.stop()
+
+
+# ---------------------------------------------------------------------- bad input
+def test_missing_dbc_message_gives_the_clear_error(tmp_path: Path) -> None:
+    text = DEFAULT_DBC.read_text()
+    path = tmp_path / "no_counter.dbc"
+    path.write_text(text.replace(' SG_ Cmd_Counter : 8|4@1+ (1,0) [0|15] "" CE150\n', ""))
+    tr = CanTransport()
+    with pytest.raises(CanDatabaseError) as err:
+        tr.configure({"interface": "virtual", "channel": "x", "dbc": str(path)})
+    assert str(err.value) == f"{path}: message 'COMMAND' lacks signal 'Cmd_Counter' (counter)"
+    assert tr.state is Lifecycle.ERROR
+    tr.shutdown()
+
+
+def test_unknown_interface_and_unset_interface(monkeypatch: pytest.MonkeyPatch) -> None:
+    tr = CanTransport()
+    tr.configure({"interface": "nosuchbus", "channel": "x"})
+    with pytest.raises(TransportConfigError, match="python-can does not know interface 'nosuchbus'"):
+        tr.activate()
+    tr.shutdown()
+    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setattr(can.util, "CONFIG_FILES", [])
+    tr = CanTransport()
+    tr.configure({})
+    with pytest.raises(TransportConfigError, match="no CAN interface configured"):
+        tr.activate()
+    tr.shutdown()
+    tr = CanTransport()
+    tr.configure({"interface": "slcan", "channel": "/nonexistent/tty", "bus_options": {
+        "sleep_after_open": 0}})
+    with pytest.raises(TransportConfigError, match="cannot open interface 'slcan'") as err:
+        tr.activate()
+    assert "\n" not in str(err.value)
+    tr.shutdown()
+
+
+def test_python_can_environment_is_honoured_not_shadowed(monkeypatch: pytest.MonkeyPatch) -> None:
+    wire = _wire("virtual")
+    dev = Ce150CanDevice(wire).start()
+    try:
+        monkeypatch.setattr(can.util, "CONFIG_FILES", [])
+        monkeypatch.setenv("CAN_INTERFACE", "virtual")
+        monkeypatch.setenv("CAN_CHANNEL", wire.channel)
+        monkeypatch.setenv("CAN_BITRATE", "250000")
+        with _Plant(dev):
+            tr = CanTransport()
+            tr.configure({})                     # nothing set here: python-can decides
+            tr.activate()
+            assert tr.bus_config["interface"] == "virtual"
+            assert tr.bus_config["channel"] == wire.channel
+            assert tr.bus_config["bitrate"] == 250000
+            tr.shutdown()
+            tr = CanTransport()
+            tr.configure({"bitrate": 500000})     # a key the user set wins, the rest stays
+            tr.activate()
+            assert (tr.bus_config["channel"], tr.bus_config["bitrate"]) == (wire.channel, 500000)
+            tr.shutdown()
+    finally:
+        dev.stop()
+
+
+def test_handshake_timeout_and_bad_settings() -> None:
+    tr = CanTransport()
+    tr.configure({"interface": "virtual", "channel": f"nobody-{next(_channels)}",
+                  "connect_timeout": 0.2})
+    with pytest.raises(HandshakeError, match="no HEARTBEAT_DEVICE .* within 0.2 s"):
+        tr.activate()
+    tr.shutdown()
+    for bad, match in (({"limits": {"nope": 1}}, "limits.nope is not a counter"),
+                       ({"heartbeat_s": 0}, "heartbeat_s must be a time > 0"),
+                       ({"bitrate": "fast"}, "bitrate must be an integer"),
+                       ({"can_interface": "x"}, "unknown setting")):
+        with pytest.raises(TransportConfigError, match=match):
+            CanTransport().configure(bad)
+    with pytest.raises(ConfigError, match="faults.drop"):
+        FaultConfig(drop=1.5)
+    with pytest.raises(ConfigError, match="unknown fault option"):
+        FaultConfig.from_mapping({"dorp": 0.1})
+
+
+@pytest.fixture(autouse=True)
+def _no_leftover_threads() -> Iterator[None]:
+    before = set(threading.enumerate())
+    yield
+    left = [t for t in threading.enumerate() if t not in before and t.is_alive()
+            and t.name.split("-")[0] in ("slcan", "socketcand", "virtual")]
+    for t in left:
+        t.join(2)
+    assert not [t for t in left if t.is_alive()]
