@@ -303,6 +303,11 @@ def test_check_writable(tmp_path: Path) -> None:
     assert not list((tmp_path / "new" / "runs").iterdir())  # the probe file is gone
 
 
+def test_ring_and_space_estimates() -> None:
+    assert J.ring_rows(1000.0) == 4000 and J.ring_rows(1000.0, 1.0) == 8000 and J.ring_rows(1.0) == 1024
+    assert J.estimate_bytes(600_000, 40) > 2 * 600_000 * 40 * 8
+
+
 def test_read_only_folder_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import tempfile
 

@@ -33,6 +33,7 @@ Back-pressure and errors are never silent
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import tempfile
@@ -63,6 +64,15 @@ class LogOverflowError(LogWriteError):
 def journal_path(path: str | Path) -> Path:
     """The journal of the log ``path``: ``<name>.arrows`` beside ``<name>.parquet``."""
     return Path(path).with_suffix(JOURNAL_SUFFIX)
+
+
+def ring_rows(rate: float, flush_interval: float = 0.5) -> int:
+    """A ring size for a loop at ``rate`` Hz: rows for 4 s or 8 flush intervals, whichever is more.
+
+    Enough to ride out a slow fsync (seconds, on an SD card) without back-pressure; 1000 Hz and 40
+    columns take 1.3 MB.
+    """
+    return max(1024, math.ceil(rate * max(4.0, 8 * flush_interval)))
 
 
 def estimate_bytes(rows: int, width: int) -> int:
@@ -150,6 +160,8 @@ class _Journal:
 class JournalWriter:
     """Journal rows from a real-time loop on a writer thread; finalise to Parquet on close.
 
+    One producer thread appends; call :meth:`close` from that thread once it has stopped appending.
+
     Parameters
     ----------
     path
@@ -160,7 +172,7 @@ class JournalWriter:
         The JSON metadata block (:func:`smric_cli.logs.schema.metadata`), written into the journal's
         schema at once so a crashed run's journal is self-describing; :meth:`close` can add to it.
     capacity_rows
-        Ring size.  Give it several flush intervals of rows: ``4 * rate * flush_interval`` or more.
+        Ring size: several flush intervals of rows, e.g. :func:`ring_rows` of the loop rate.
     flush_interval
         Seconds between journal flushes (each batch is fsync'd); keep it at most 1.
 
@@ -185,7 +197,8 @@ class JournalWriter:
         self._arrow = schema.arrow(self.meta)
         self._cap = int(capacity_rows)
         self._half = max(1, self._cap // 2)
-        self._buf = np.zeros((self._cap, schema.width), dtype=np.float64)
+        # Written through now (np.zeros may map lazily): no page faults in the loop, and mlockall locks it.
+        self._buf = np.full((self._cap, schema.width), np.nan)
         self._interval = float(flush_interval)
         # Producer-owned: _head (rows stored so far).  Writer-owned: _tail (rows copied out of the ring).
         self._head = 0
@@ -400,5 +413,5 @@ class JournalWriter:
             rows += head - tail
         return batches, rows
 
-__all__ = ["JournalWriter", "LogWriteError", "LogOverflowError", "check_writable", "estimate_bytes",
+__all__ = ["JournalWriter", "LogWriteError", "LogOverflowError", "check_writable", "estimate_bytes", "ring_rows",
            "journal_path", "JOURNAL_SUFFIX"]

@@ -160,23 +160,31 @@ class LogSchema:
         return pa.schema([c.field() for c in self.columns], metadata=smeta)
 
     def batch_from_rows(self, block: np.ndarray, schema: pa.Schema) -> pa.RecordBatch:
-        """A record batch from a ``(n, width)`` float64 block of rows (the journal writer's path)."""
+        """A record batch from a ``(n, width)`` float64 block of rows (the journal writer's path).
+
+        The transposed block becomes one Arrow buffer that the float columns slice (one array
+        construction instead of one per column: the writer thread holds the GIL for less time).
+        """
         cols = np.ascontiguousarray(np.asarray(block, dtype=np.float64).reshape(-1, self.width).T)
-        return self._batch(list(cols), schema)
+        n = cols.shape[1]
+        whole = _arrow_array(cols.reshape(-1), pa.float64(), cols.size)
+        arrays = [whole.slice(j * n, n) for j in range(self.width)]
+        for i, dtype in self._casts:
+            arrays[i] = _arrow_array(_as_int(cols[i], dtype), schema.field(i).type, n)
+        return pa.RecordBatch.from_arrays(arrays, schema=schema)
 
     def batch_from_columns(self, values: Mapping[str, np.ndarray], n: int, schema: pa.Schema) -> pa.RecordBatch:
         """A record batch from whole columns by name (the offline simulation's path); absent ones are NaN."""
         cols = [np.asarray(values[c.name], dtype=np.float64) if c.name in values else np.full(n, np.nan)
                 for c in self.columns]
-        return self._batch(cols, schema)
+        for i, dtype in self._casts:
+            cols[i] = _as_int(cols[i], dtype)
+        return pa.RecordBatch.from_arrays([_arrow_array(c, f.type, n) for c, f in zip(cols, schema)], schema=schema)
 
-    def _batch(self, cols: list[np.ndarray], schema: pa.Schema) -> pa.RecordBatch:
-        for i, dtype in self._casts:  # integer columns: a non-finite value (never filled in) becomes -1
-            c = cols[i]
-            cols[i] = np.where(np.isfinite(c), c, -1.0).astype(dtype)
-        n = len(cols[0]) if cols else 0
-        arrays = [_arrow_array(c, f.type, n) for c, f in zip(cols, schema)]
-        return pa.RecordBatch.from_arrays(arrays, schema=schema)
+
+def _as_int(col: np.ndarray, dtype: type) -> np.ndarray:
+    """An integer column from float64; a non-finite value (never filled in) becomes -1."""
+    return np.where(np.isfinite(col), col, -1.0).astype(dtype)
 
 
 def _arrow_array(values: np.ndarray, typ: pa.DataType, n: int) -> pa.Array:
