@@ -43,7 +43,9 @@ ASK = RtSettings(priority=80, mlock=True, cpus=(1,), timer_slack_ns=1000, spin=5
 def test_all_applied_and_restored() -> None:
     ops, state = fake_ops(fail=False)
     notices: list[str] = []
+    import sys
     with RtSession(ASK, ops, notices.append) as rt:
+        assert sys.getswitchinterval() == pytest.approx(1e-4)
         assert state["sched"] == (os.SCHED_FIFO, 80)
         assert state["locked"] is True and state["cpus"] == {1} and state["slack"] == 1000
         assert not gc.isenabled()
@@ -63,6 +65,7 @@ def test_not_permitted_falls_back_with_one_line_each() -> None:
         pass
     failed = [k for k, r in rt.records.items() if not r.took_effect]
     assert sorted(failed) == ["cpus", "mlock", "priority", "timer_slack_ns"]
+    assert rt.records["switch_interval"].took_effect
     assert len(notices) == 4 and all("\n" not in n and "not applied" in n for n in notices)
     assert "Operation not permitted" in rt.records["priority"].detail
     assert rt.records["gc"].took_effect and rt.records["spin"].took_effect
@@ -70,8 +73,10 @@ def test_not_permitted_falls_back_with_one_line_each() -> None:
 
 
 def test_nothing_asked() -> None:
-    with RtSession(RtSettings(gc="on"), notice=lambda s: pytest.fail(s)) as rt:
-        assert gc.isenabled()
+    import sys
+    before = sys.getswitchinterval()
+    with RtSession(RtSettings(gc="on", switch_interval=None), notice=lambda s: pytest.fail(s)) as rt:
+        assert gc.isenabled() and sys.getswitchinterval() == before
     assert not any(r.took_effect for r in rt.records.values())
 
 
@@ -86,7 +91,8 @@ def test_real_calls_as_root_or_fallback() -> None:
         if rt.records["cpus"].took_effect:
             assert os.sched_getaffinity(0) == {0}
     assert (os.sched_getscheduler(0), os.sched_getaffinity(0)) == before
-    assert len(notices) == sum(not r.took_effect for k, r in rt.records.items() if k not in ("spin",))
+    assert len(notices) == sum(not r.took_effect for k, r in rt.records.items()
+                               if k in ("priority", "mlock", "cpus", "timer_slack_ns"))
 
 
 def test_bad_cpu_is_a_fallback_not_a_crash() -> None:
@@ -97,7 +103,7 @@ def test_bad_cpu_is_a_fallback_not_a_crash() -> None:
 
 
 @pytest.mark.parametrize("kw", [{"priority": 0}, {"priority": 100}, {"cpus": ()}, {"timer_slack_ns": 0},
-                                {"spin": -1.0}, {"gc": "maybe"}])
+                                {"spin": -1.0}, {"gc": "maybe"}, {"switch_interval": 0.0}])
 def test_bad_settings(kw: dict[str, object]) -> None:
     with pytest.raises(ConfigError, match="rt\\."):
         RtSettings(**kw)  # type: ignore[arg-type]

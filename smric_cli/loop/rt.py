@@ -11,6 +11,9 @@ setting                   how
 ``spin``                  busy-wait tail before each deadline (:class:`MonotonicClock`)
 ``gc``                    ``"freeze"``: ``gc.collect(); gc.freeze()`` then GC off for the
                           run; ``"off"``: GC off only; ``"on"``: untouched
+``switch_interval``       ``sys.setswitchinterval``: how long another Python thread (the log
+                          writer) may hold the GIL before the loop thread gets it back;
+                          Python's 5 ms default would show up as 5 ms of lateness
 ========================  ===============================================================
 
 Every setting gives an :class:`RtRecord` ``{asked, took_effect, detail}`` for the run metadata.
@@ -69,6 +72,7 @@ class RtSettings:
     timer_slack_ns: int | None = None
     spin: float = 0.0
     gc: str = "freeze"
+    switch_interval: float | None = 1e-4
 
     def __post_init__(self) -> None:
         if self.priority is not None and not (isinstance(self.priority, int) and 1 <= self.priority <= 99):
@@ -79,13 +83,17 @@ class RtSettings:
             raise ConfigError(f"must be an integer >= 1 ns, got {self.timer_slack_ns!r}", "rt.timer_slack_ns")
         if not (isinstance(self.spin, (int, float)) and 0.0 <= self.spin < 1.0):
             raise ConfigError(f"must be a number of seconds in [0, 1), got {self.spin!r}", "rt.spin")
+        if self.switch_interval is not None and not (
+                isinstance(self.switch_interval, (int, float)) and 1e-6 <= self.switch_interval <= 1.0):
+            raise ConfigError(f"must be a number of seconds in [1e-6, 1], got {self.switch_interval!r}",
+                              "rt.switch_interval")
         if self.gc not in GC_MODES:
             raise ConfigError(f"must be one of {', '.join(GC_MODES)}, got {self.gc!r}", "rt.gc")
 
     @classmethod
     def from_mapping(cls, table: dict[str, Any]) -> RtSettings:
         """From a config's ``[rt]`` table (unknown keys are an error)."""
-        known = {"priority", "mlock", "cpus", "timer_slack_ns", "spin", "gc"}
+        known = {"priority", "mlock", "cpus", "timer_slack_ns", "spin", "gc", "switch_interval"}
         extra = set(table) - known
         if extra:
             raise ConfigError(f"unknown key(s) {', '.join(sorted(extra))}; known: {', '.join(sorted(known))}", "rt")
@@ -186,6 +194,7 @@ class RtSession:
             "spin": RtRecord(s.spin, s.spin > 0, f"busy-wait the last {s.spin * 1e6:.0f} us before each deadline"
                              if s.spin > 0 else "not asked (sleep only)"),
             "gc": self._gc(s.gc),
+            "switch_interval": self._switch(s.switch_interval),
         }
         return self.records
 
@@ -245,6 +254,14 @@ class RtSession:
         ops.set_slack(ns)
         self._undo.append(lambda: ops.set_slack(old))
         return f"timer slack {ns} ns (was {old} ns)"
+
+    def _switch(self, interval: float | None) -> RtRecord:
+        if interval is None:
+            return RtRecord(None, False, f"not asked ({sys.getswitchinterval() * 1e3:g} ms)")
+        old = sys.getswitchinterval()
+        sys.setswitchinterval(interval)
+        self._undo.append(lambda: sys.setswitchinterval(old))
+        return RtRecord(interval, True, f"GIL switch interval {interval * 1e6:g} us (was {old * 1e6:g} us)")
 
     def _gc(self, mode: str) -> RtRecord:
         if mode == "on":

@@ -1,0 +1,159 @@
+"""``smric run``: the controller in real time on a transport (sim, CAN, serial), logged crash-safe."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import click
+
+from smric_cli.cli.options import config_options, gain_overrides, resolve_config
+from smric_cli.config import apply_overrides, build_run
+from smric_cli.errors import ConfigError, LogFileError
+
+
+#: What ``--rt`` asks for.
+RT_ALL = {"priority": 80, "mlock": True, "timer_slack_ns": 1000, "spin": 5e-5, "gc": "freeze"}
+
+
+def _status_printer(outputs: tuple[str, ...]) -> Any:
+    from smric_cli.loop.runner import format_status
+
+    stream = click.get_text_stream("stderr")
+    tty = stream.isatty()
+
+    def show(s: Any) -> None:
+        line = format_status(s, outputs)
+        stream.write(("\r" + line + "\x1b[K") if tty else line + "\n")
+        stream.flush()
+
+    return show
+
+
+def _config_from_log(path: str) -> tuple[dict[str, Any], str]:
+    """The resolved config stored in a smric log, for ``--from``."""
+    import pyarrow.parquet as pq
+
+    from smric_cli.logs.schema import FORMAT_KEY, META_KEY, READABLE_FORMATS, loads
+
+    try:
+        meta_raw = pq.read_schema(path).metadata or {}
+    except (OSError, ValueError) as exc:
+        raise LogFileError(f"{path}: not a readable Parquet log ({exc})") from None
+    if META_KEY not in meta_raw:
+        raise LogFileError(f"{path}: not a smric log (no smric metadata)")
+    meta = loads(meta_raw[META_KEY])
+    fmt = int(meta_raw.get(FORMAT_KEY, str(meta.get("format", 1)).encode()))
+    if fmt not in READABLE_FORMATS:
+        raise LogFileError(f"{path}: log format {fmt}; this smric reads formats "
+                           f"{', '.join(map(str, READABLE_FORMATS))}")
+    cfg = dict(meta.get("config") or {})
+    if not cfg:
+        raise LogFileError(f"{path}: the log holds no config to re-run")
+    cfg.pop("origin", None)
+    return cfg, f"{path}:config"
+
+
+@click.command()
+@config_options
+@click.option("--plant", default=None, help="Plant name (see `smric plugins`).")
+@click.option("--controller", default=None, help="Controller name (default: the config's).")
+@click.option("--transport", "transport", default="sim", show_default=True,
+              help="Transport: sim, can, serial or a plugin (see `smric plugins`).")
+@click.option("--from", "from_log", default=None, metavar="RUN.parquet",
+              help="Re-run the scenario (config) stored in a smric log.")
+@click.option("--duration", type=float, default=None, help="Run time [s] (default: the config's sim.duration).")
+@click.option("--rate", type=float, default=None, help="Loop rate [Hz] (default: 1 / controller.period).")
+@click.option("--speed", default=None, metavar="1|K|max",
+              help="sim transport only: plant seconds per wall second; max = as fast as possible "
+                   "(bit-identical to smric sim). Default 1 (real time).")
+@click.option("--can-interface", default=None, help="python-can interface (socketcan, pcan, slcan, virtual, ...).")
+@click.option("--can-channel", default=None, help="python-can channel (can0, a pty path, host:port, ...).")
+@click.option("--bitrate", type=int, default=None, help="CAN bitrate [bit/s].")
+@click.option("--port", default=None, help="Serial port: a device path or any pyserial URL.")
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Log folder (default: runs/<time>-<plant>-run).")
+@click.option("--rt", "rt_all", is_flag=True, default=False,
+              help="Ask for every RT setting ([rt] keys still win): SCHED_FIFO 80, mlockall, 1 us timer "
+                   "slack, 50 us spin tail. Each falls back with one line when not permitted.")
+@click.option("--status/--no-status", "show_status", default=True, help="Live status line on stderr.")
+def run(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], plant: str | None,
+        controller: str | None, transport: str, from_log: str | None, duration: float | None,
+        rate: float | None, speed: str | None, can_interface: str | None, can_channel: str | None,
+        bitrate: int | None, port: str | None, out: Path | None, rt_all: bool, show_status: bool) -> None:
+    """Run a controller in real time: each period read -> update -> write -> log.
+
+    \b
+    The plant's safe output is written on every stop. Exit status:
+      0 end of run      3 overrun abort   4 sensor watchdog   5 envelope
+      6 non-finite      7 transport error 8 law exception     9 log error
+      130 Ctrl-C        143 SIGTERM       2 bad input (nothing ran)
+
+    \b
+    Examples:
+      smric run --plant example --controller ric-ismc --duration 20
+      smric run --plant example --speed max --out runs/fast
+      smric run --plant ce150 --transport serial --port /dev/pts/5
+      smric run --plant ce150 --transport can --can-interface slcan --can-channel /dev/pts/6
+      smric run --from runs/fast/ric-ismc.parquet
+    """
+    from smric_cli.loop.session import parse_rate, parse_speed, prepare, split_run_sections
+    from smric_cli.registry import available
+
+    # bad input first, before anything is built or moves
+    if transport not in available("transports"):
+        from smric_cli.errors import UnknownNameError
+
+        raise UnknownNameError("transport", transport, list(available("transports")))
+    if rate is not None:
+        parse_rate(rate)
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise ConfigError(f"must be a positive finite number of seconds, got {duration}", "--duration")
+    if speed is not None:
+        parse_speed(speed)
+    if from_log is not None:
+        if config is not None:
+            raise ConfigError("give either --config or --from, not both", "--from")
+        cfg, origin = _config_from_log(from_log)
+        cfg = apply_overrides(cfg, list(sets))
+    else:
+        cfg, origin = resolve_config(config, plant, sets)
+    if duration is not None:
+        cfg = apply_overrides(cfg, [f"sim.duration={duration!r}"])
+    name = controller or cfg.get("controller", {}).get("name", "")
+    cfg = gain_overrides(cfg, [name], gains) if gains else cfg
+    sim_cfg, sections = split_run_sections(cfg)
+    if rt_all:
+        sections["rt"] = {**RT_ALL, **dict(sections.get("rt", {}))}
+    the_run = build_run(sim_cfg, origin, name or None)
+    wire: dict[str, Any] = {}
+    for key, value in (("interface", can_interface), ("channel", can_channel), ("bitrate", bitrate),
+                       ("port", port)):
+        if value is not None:
+            wire[key] = value
+    if transport != "sim":
+        wire.setdefault("period", 1.0 / rate if rate is not None else the_run.scenario.period)
+    out = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{the_run.plant.name}-run"
+    status = _status_printer(tuple(the_run.plant.outputs)) if show_status else None
+    rr = prepare(the_run, sections, transport, out=out, transport_settings=wire, rate=rate,
+                 duration=duration, speed=speed, status=status, log_name=the_run.law.name)
+    spd = "max" if math.isinf(rr.loop.speed) else f"{rr.loop.speed:g}x"
+    click.echo(f"run: {the_run.law.name} on {the_run.plant.name} via {transport}, "
+               f"{1.0 / rr.loop.period:g} Hz, {rr.loop.duration:g} s, speed {spd}; log {rr.log_path}", err=True)
+    result, path = rr.execute()
+    if show_status and sys.stderr.isatty():
+        click.echo("", err=True)
+    for name_, rec in rr.rt.records.items():
+        if rec.took_effect:
+            click.echo(f"rt: {name_}: {rec.detail}", err=True)
+    st = result.stats
+    click.echo(f"loop: {st.ticks} ticks, lateness p50 {st.lateness_p50 * 1e6:.1f} us, p99 "
+               f"{st.lateness_p99 * 1e6:.1f} us, max {st.lateness_max * 1e6:.1f} us; compute p50 "
+               f"{st.compute_p50 * 1e6:.1f} us; overruns {st.overruns} (skipped {st.skipped})", err=True)
+    click.echo(f"log: {path}  ({result.rows} rows)")
+    click.echo(f"stop: {result.reason.label} (exit {result.exit_code}): {result.detail}", err=True)
+    if result.exit_code:
+        sys.exit(result.exit_code)
