@@ -55,8 +55,15 @@ def test_crc8_is_autosar_crc8h2f_with_the_data_id_last() -> None:
     # ID appended, so a payload b"?12345678" with frame id ...0x39 ("9") gives the same value.
     assert crc8(b"?12345678", 0x139) == 0xDF
     # Documented test vector (docs/can.md): COMMAND u = (0.5, -1, 1), counter 1.
-    msg = CODEC.encode_command((0.5, -1.0, 1.0), 1)
-    assert msg.data.hex(" ") == "2d 01 88 13 f0 d8 10 27"
+    vectors = [
+        (CODEC.encode_command((0.5, -1.0, 1.0), 1), 0x120, "2d 01 88 13 f0 d8 10 27"),
+        (CODEC.encode_command((0.0, 0.0, 0.0), 0), 0x120, "52 00 00 00 00 00 00 00"),
+        (CODEC.encode_sensor(1024, -5, 1, 0), 0x121, "e9 00 01 00 04 b0 ff ff"),
+        (CODEC.encode_heartbeat_host(1, 0), 0x7A0, "ef 00 01"),
+        (CODEC.encode_heartbeat_device(2, 100, 0), 0x7A1, "91 00 02 64 00"),
+    ]
+    for msg, fid, hexdata in vectors:
+        assert (msg.arbitration_id, msg.data.hex(" ")) == (fid, hexdata)
 
 
 # ---------------------------------------------------------------------- round trips
