@@ -1,0 +1,114 @@
+"""``smric run`` through the CLI: same controls as ``smric sim``, bad input caught before the run, exit codes."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from click.testing import CliRunner
+
+from smric_cli.cli import main
+from smric_cli.kernels import HAVE_NUMBA
+
+pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="smric run ticks the compiled module")
+
+
+@pytest.fixture()
+def cli(monkeypatch: pytest.MonkeyPatch):  # type: ignore[no-untyped-def]
+    """The smric group with ``run`` registered as the lead will register it."""
+    monkeypatch.setitem(main.COMMANDS, "run", "smric_cli.cli.run:run")
+    monkeypatch.setitem(main.SUMMARIES, "run", "Run a controller in real time on a transport.")
+
+    def invoke(*args: str):  # type: ignore[no-untyped-def]
+        return CliRunner().invoke(main.cli, list(args))
+    return invoke
+
+
+def u_of(path: Path) -> np.ndarray:
+    tab = pq.read_table(path)
+    return np.column_stack([tab.column(c).to_numpy() for c in ("u_u1", "u_u2")])
+
+
+def test_run_speed_max_equals_smric_sim(cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    sim = cli("sim", "--plant", "example", "--duration", "5", "--out", str(tmp_path / "sim"), "--no-report")
+    assert sim.exit_code == 0, sim.output + sim.stderr
+    res = cli("run", "--plant", "example", "--duration", "5", "--speed", "max", "--no-status",
+              "--out", str(tmp_path / "run"))
+    assert res.exit_code == 0, res.stdout + res.stderr
+    log = tmp_path / "run" / "ric-ismc.parquet"
+    assert f"log: {log}" in res.stdout
+    np.testing.assert_array_equal(u_of(log), u_of(tmp_path / "sim" / "ric-ismc.parquet"))
+    meta = pq.read_schema(log).metadata
+    assert b'"kind": "run"' in meta[b"smric"] and b'"reason": "end"' in meta[b"smric"]
+    # --from re-runs the scenario stored in the log: the same controls again
+    again = cli("run", "--from", str(log), "--speed", "max", "--no-status", "--out", str(tmp_path / "again"))
+    assert again.exit_code == 0, again.stderr
+    np.testing.assert_array_equal(u_of(tmp_path / "again" / "ric-ismc.parquet"), u_of(log))
+
+
+def test_real_time_run_with_status(cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    res = cli("run", "--plant", "example", "--duration", "0.3", "--set", "loop.status_interval=0.05",
+              "--out", str(tmp_path))
+    assert res.exit_code == 0, res.stderr
+    assert "Hz" in res.stderr and "late p99" in res.stderr
+    assert "stop: end (exit 0)" in res.stderr
+    tab = pq.read_table(tmp_path / "ric-ismc.parquet")
+    assert tab.num_rows > 0 and np.isfinite(tab.column("lateness").to_numpy()).all()
+
+
+def test_envelope_stop_exit_code(cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    # the disturbance at 4 s pushes x1 off zero: an envelope of +-1e-3 stops the run there
+    res = cli("run", "--plant", "example", "--duration", "6", "--speed", "max", "--no-status",
+              "--set", "safety.envelope.x1=[-0.002, 0.002]", "--set", "safety.margin=0.001",
+              "--out", str(tmp_path))
+    assert res.exit_code == 5, res.stderr
+    assert "stop: envelope (exit 5)" in res.stderr and "x1" in res.stderr
+    tab = pq.read_table(tmp_path / "ric-ismc.parquet")
+    u = np.column_stack([tab.column(c).to_numpy() for c in ("u_u1", "u_u2")])
+    assert np.all(u[-1] == 0.0)  # the stopping tick's row shows the safe output
+    assert 4.0 <= tab.column("t").to_numpy()[-1] < 6.0
+
+
+@pytest.mark.parametrize(("args", "msg"), [
+    (["--transport", "carrier-pigeon"], "unknown transport 'carrier-pigeon'"),
+    (["--rate", "0"], "--rate: must be > 0"),
+    (["--rate", "-5"], "--rate: must be > 0"),
+    (["--rate", "nan"], "--rate: must be finite"),
+    (["--rate", "inf"], "--rate: must be finite"),
+    (["--rate", "1e9"], "faster than this loop can keep"),
+    (["--duration", "0"], "--duration: must be a positive"),
+    (["--duration", "-1"], "--duration: must be a positive"),
+    (["--speed", "0"], "--speed: must be > 0"),
+    (["--speed", "-2"], "--speed: must be > 0"),
+    (["--speed", "fast"], "--speed: expected a positive number or 'max'"),
+    (["--transport", "serial", "--speed", "max"], "runs only on the sim transport"),
+    (["--set", "rt.priority=120"], "rt.priority"),
+    (["--set", "safety.u_max=[1e7, 1e7]"], "wider than the plant"),
+    (["--set", "loop.flush_interval=3"], "at most 1 s"),
+])
+def test_bad_input_is_one_line(cli, tmp_path: Path, args: list[str], msg: str) -> None:  # type: ignore[no-untyped-def]
+    res = cli("run", "--plant", "example", "--duration", "1", "--no-status", "--out", str(tmp_path / "o"), *args)
+    assert res.exit_code == 2, (res.stdout, res.stderr, res.exception)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("smric: error:") and msg in lines[0], res.stderr
+    assert "Traceback" not in res.stderr
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").glob("*.parquet"))
+
+
+def test_unwritable_log_folder(cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    res = cli("run", "--plant", "example", "--duration", "1", "--no-status", "--out", str(blocker / "logs"))
+    assert res.exit_code == 2 and "log folder" in res.stderr and "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_from_a_file_that_is_not_a_log(cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    bad = tmp_path / "x.parquet"
+    bad.write_bytes(b"nope")
+    res = cli("run", "--from", str(bad), "--no-status", "--out", str(tmp_path / "o"))
+    assert res.exit_code == 2 and "not a readable Parquet log" in res.stderr
+    assert math.isfinite(1.0)
