@@ -29,10 +29,11 @@ Every field carries metadata: ``unit`` (UCUM-style text: ``s``, ``rad``, ``1`` f
 ``signal`` (the plant/law/transport signal name), ``family`` (the prefix above) and, where useful,
 ``note``.  Units come from a ``units`` mapping (signal name -> unit) that a plant or law may declare as
 an attribute, or that the caller passes; a plant that declares none (the paper's numerical example is
-pure mathematics) has dimensionless signals, ``1``, and the schema metadata ``smric.units`` says so.  Derived columns get derived units: ``ref_dot_y``
-is ``unit(y)/s``, ``sigma_i`` ``unit(y_i)/s`` (the sliding variables here are at the level of the
-error derivative), ``int_e_i`` ``unit(y_i)*s``, ``V`` the square of ``sigma``'s unit, ``dhat_i`` the
-unit of what the law says it estimates (a disturbance, or the compensation in input units).
+pure mathematics) has dimensionless signals, ``1``, and the schema metadata ``smric.units`` says
+so.  Derived columns get derived units: ``ref_dot_y`` is ``unit(y)/s``, ``sigma_i`` ``unit(y_i)/s``
+(the sliding variables here are at the level of the error derivative), ``int_e_i`` ``unit(y_i)*s``,
+``V`` the square of ``sigma``'s unit, ``dhat_i`` the unit of what the law says it estimates (a
+disturbance, or the compensation in input units).
 
 Duplicated columns: ``y_*`` repeats ``x_*`` through the plant's output map, and on the example the
 ideal measurement ``m_x*`` repeats ``x_*`` too.  Both are kept on purpose: on a real rig ``x_*`` is not
