@@ -1,0 +1,127 @@
+"""``smric emulate``: the plant model behind the serial or CAN wire, for hardware-in-the-loop runs."""
+
+from __future__ import annotations
+
+import signal
+import threading
+from typing import Any
+
+import click
+
+from smric_cli.cli.options import config_options, resolve_config
+from smric_cli.config import build_run
+from smric_cli.errors import ConfigError
+from smric_cli.validate import number
+
+
+def _stop_flags(plant: Any, params: Any) -> Any:
+    """``stop_flags(x)`` of the status byte when the plant's package defines one (the CE 150 does)."""
+    import importlib
+
+    try:
+        pkg = importlib.import_module(f"plants.{plant.name}")
+    except ImportError:
+        return None
+    fn = getattr(pkg, "stop_flags", None)
+    ptype = getattr(pkg, "Params", None)
+    if fn is None or ptype is None:
+        return None
+    p = ptype(**dict(zip(plant.params, map(float, params))))
+    return lambda x: int(fn(tuple(float(v) for v in x), p))
+
+
+@click.command()
+@config_options
+@click.option("--plant", default="ce150", show_default=True, help="Plant to emulate.")
+@click.option("--controller", default=None,
+              help="Controller of the config (names the compiled plant module only; the emulator runs no law).")
+@click.option("--transport", "wire", type=click.Choice(["serial", "can"]), required=True, help="The wire.")
+@click.option("--can-mode", type=click.Choice(["slcan", "socketcand"]), default="slcan", show_default=True,
+              help="CAN: an slcan adapter on a pty, or a socketcand server on loopback TCP.")
+@click.option("--host", default="127.0.0.1", show_default=True, help="socketcand: address to listen on.")
+@click.option("--tcp-port", type=int, default=0, show_default=True, help="socketcand: TCP port (0: any free one).")
+@click.option("--rate", type=float, default=None, help="Device rate [Hz] (default: 1 / controller.period).")
+@click.option("--watchdog-ms", type=float, default=100.0, show_default=True,
+              help="No command for this long -> all inputs zero.")
+@click.option("--drop", type=float, default=0.0, help="Fault: probability a sample frame is dropped.")
+@click.option("--corrupt", type=float, default=0.0, help="Fault: probability a sample frame has a bit flipped.")
+@click.option("--delay", type=float, default=0.0, help="Fault: probability a sample frame is delayed.")
+@click.option("--freeze-at", type=float, default=None, help="Fault: sensor frozen from this time [s].")
+@click.option("--disconnect-at", type=float, default=None, help="Fault: the wire goes silent at this time [s].")
+@click.option("--fault-seed", type=int, default=0, help="Seed of the fault injection.")
+def emulate(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], plant: str, controller: str | None,
+            wire: str, can_mode: str, host: str, tcp_port: int, rate: float | None, watchdog_ms: float,
+            drop: float, corrupt: float, delay: float, freeze_at: float | None, disconnect_at: float | None,
+            fault_seed: int) -> None:
+    """Emulate a plant behind a wire until Ctrl-C; prints what to give `smric run`.
+
+    \b
+    Examples:
+      smric emulate --plant ce150 --transport serial
+      smric emulate --plant ce150 --transport can --can-mode slcan
+      smric emulate --plant ce150 --transport can --can-mode socketcand --drop 0.01
+    """
+    from drivers.emulator import CanEndpoint, PlantEmulator, SerialEndpoint
+    from smric_cli.loop.session import parse_rate, split_run_sections
+    from smric_cli.sensors import build_sensor
+    from smric_cli.sim.stepper import PlantStepper
+
+    for name, p in (("--drop", drop), ("--corrupt", corrupt), ("--delay", delay)):
+        if not 0.0 <= p <= 1.0:
+            raise ConfigError(f"must be a probability in [0, 1], got {p}", name)
+    wd = number(watchdog_ms, "--watchdog-ms", positive=True) / 1000.0
+    cfg, origin = resolve_config(config, plant, sets)
+    sim_cfg, sections = split_run_sections(cfg)
+    the_run = build_run(sim_cfg, origin, controller)
+    period = 1.0 / parse_rate(rate) if rate is not None else the_run.scenario.period
+    sensor = build_sensor(the_run.plant, sections.get("sensor"), where=f"{origin}:sensor")
+    if sensor.kind != "encoders" or len(sensor.raw_names) != 2:
+        raise ConfigError(f"the {wire} wire carries two encoder counts; {plant}'s sensor gives "
+                          f"{sensor.raw_names}", "sensor")
+    sc = the_run.scenario
+    stepper = PlantStepper(the_run.plant, the_run.law, sc.params, sc.x0, period, sc.substeps,
+                           sc.disturbances, sensor)
+    cpr = int(sensor.counts_per_rev)
+    if wire == "serial":
+        from drivers.serial.device import FaultConfig, SerialDevice, open_pty
+
+        master, _slave, path = open_pty()
+        dev = SerialDevice(master, counts_per_rev=cpr, sample_rate_hz=max(1, int(round(1.0 / period))),
+                           faults=FaultConfig(drop=drop, corrupt=corrupt, delay=delay, seed=fault_seed,
+                                              freeze_at=freeze_at, disconnect_at=disconnect_at))
+        endpoint: Any = SerialEndpoint(dev)
+        click.echo(f"serial: {path}")
+        click.echo(f"  smric run --plant {plant} --transport serial --port {path}")
+    else:
+        from drivers.can import Ce150CanDevice, FaultConfig as CanFaults, SlcanDevice, SocketcandServer
+
+        faults = CanFaults(drop=drop, corrupt=corrupt, delay=delay, seed=fault_seed, freeze_at=freeze_at,
+                           disconnect_at=disconnect_at)
+        wdev: Any = SlcanDevice(faults=faults) if can_mode == "slcan" else \
+            SocketcandServer(faults=faults, host=host, port=tcp_port)
+        cdev = Ce150CanDevice(wdev, watchdog_s=wd).start()
+        endpoint = CanEndpoint(cdev)
+        if can_mode == "slcan":
+            click.echo(f"can (slcan): {wdev.channel}")
+            click.echo(f"  smric run --plant {plant} --transport can --can-interface slcan --can-channel {wdev.channel}")
+        else:
+            h, p_ = wdev.address
+            click.echo(f"can (socketcand): {h}:{p_} channel {wdev.channel}")
+            click.echo(f"  smric run --plant {plant} --transport can --can-interface socketcand "
+                       f"--can-channel {wdev.channel} --set transport.bus_options.host='\"{h}\"' "
+                       f"--set transport.bus_options.port={p_}")
+    emu = PlantEmulator(stepper, endpoint, period, watchdog_s=wd, stop_flags=_stop_flags(the_run.plant, sc.params))
+    click.echo(f"emulating {plant} at {1.0 / period:g} Hz, watchdog {wd * 1e3:g} ms; Ctrl-C to stop", err=True)
+    old = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, lambda *_: emu.stop())
+    try:
+        emu.run()
+    finally:
+        for sig, h_ in old.items():
+            signal.signal(sig, h_)
+        emu.close()
+    c = emu.counters
+    click.echo(f"emulator stopped: {c['ticks']} ticks, {c['commands']} commands, "
+               f"{c['watchdog_lapses']} watchdog lapses, {c['overruns']} overruns", err=True)

@@ -1,0 +1,185 @@
+"""The emulators' plant loop: sample before advance, device watchdog, status bits; a closed loop over a pty."""
+
+from __future__ import annotations
+
+import math
+import threading
+from typing import Any
+
+import numpy as np
+import pytest
+
+from drivers.emulator import (STATUS_POWER, STATUS_SENSOR_FAULT, STATUS_STOP_ELEVATION, PlantEmulator,
+                              SerialEndpoint, WireEndpoint)
+from smric_cli.loop.clock import FakeClock
+from smric_cli.loop.stop import StopReason
+
+P = 0.01
+CPR = 4096
+
+
+class TinyStepper:
+    """theta' = u1, psi' = u2 [rad/s], encoders of CPR counts per revolution."""
+
+    def __init__(self, x0: tuple[float, float] = (math.pi / 2, 0.0)) -> None:
+        self.x = np.array(x0, dtype=float)
+        self.u = np.zeros(3)
+        self.k = 0
+        self._raw = np.zeros(2)
+        self.log: list[tuple[str, int]] = []
+
+    def raw(self) -> np.ndarray:
+        self.log.append(("raw", self.k))
+        self._raw[:] = np.floor(self.x * CPR / (2 * math.pi) + 0.5)
+        return self._raw
+
+    def advance(self, u: np.ndarray) -> bool:
+        self.log.append(("advance", self.k))
+        self.u[:] = u
+        self.x[0] += P * u[0]
+        self.x[1] += P * u[1]
+        self.k += 1
+        return True
+
+
+class ScriptedEndpoint:
+    def __init__(self, commands: dict[int, list[float]]) -> None:
+        self.commands = commands
+        self.polls = 0
+        self.samples: list[tuple[int, list[float], int]] = []
+        self.closed = False
+
+    def poll_command(self) -> np.ndarray | None:
+        c = self.commands.get(self.polls)
+        self.polls += 1
+        return None if c is None else np.array(c)
+
+    def send_sample(self, seq: int, raw: np.ndarray, status: int) -> None:
+        self.samples.append((seq, raw.tolist(), status))
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_protocol_shape() -> None:
+    assert isinstance(ScriptedEndpoint({}), WireEndpoint)
+
+
+def test_sample_before_advance_and_input_held() -> None:
+    st = TinyStepper()
+    ep = ScriptedEndpoint({0: [0.5, 0.0, 0.0], 3: [2.0, -3.0, 0.0]})
+    emu = PlantEmulator(st, ep, P, watchdog_s=1.0, clock=FakeClock())
+    assert emu.run(n_ticks=6) is StopReason.END
+    assert st.log[:4] == [("raw", 0), ("advance", 0), ("raw", 1), ("advance", 1)]
+    assert [s[0] for s in ep.samples] == list(range(6))
+    assert emu.u.tolist() == [0.0, 0.0, 0.0]  # zero after the run
+    # held 0.5 for ticks 0-2, then clamped to [1, -1]
+    assert st.x[0] == pytest.approx(math.pi / 2 + P * (3 * 0.5 + 3 * 1.0))
+    assert st.x[1] == pytest.approx(-3 * P)
+    assert all(s[2] & STATUS_POWER for s in ep.samples)
+    assert emu.counters["commands"] == 2
+
+
+def test_device_watchdog_zeroes_the_inputs() -> None:
+    st = TinyStepper()
+    ep = ScriptedEndpoint({0: [1.0, 0.0, 0.0]})
+    emu = PlantEmulator(st, ep, P, watchdog_s=0.05, clock=FakeClock())
+    emu.run(n_ticks=20)
+    # commanded at t = 0; the watchdog trips at the first tick past 50 ms (t = 60 ms), so ticks 0..5 move
+    assert st.x[0] == pytest.approx(math.pi / 2 + 6 * P)
+    assert emu.counters["watchdog_lapses"] == 1
+
+
+def test_status_bits_and_sensor_fault() -> None:
+    st = TinyStepper()
+    ep = ScriptedEndpoint({})
+    emu = PlantEmulator(st, ep, P, clock=FakeClock(), stop_flags=lambda x: STATUS_STOP_ELEVATION if x[0] > 1 else 0)
+    emu.run(n_ticks=2)
+    assert ep.samples[0][2] == STATUS_POWER | STATUS_STOP_ELEVATION
+    st.x[0] = math.nan
+    emu.run(n_ticks=1)
+    assert ep.samples[-1][2] & STATUS_SENSOR_FAULT and ep.samples[-1][1] == [0.0, 0.0]
+
+
+def test_stop_from_outside() -> None:
+    emu = PlantEmulator(TinyStepper(), ScriptedEndpoint({}), P, clock=FakeClock())
+    emu.stop()
+    assert emu.run() is StopReason.INTERRUPT
+    emu.close()
+    assert emu.endpoint.closed  # type: ignore[attr-defined]
+
+
+class CountsLaw:
+    """Host side: decode counts, P-law on theta toward the reference."""
+
+    def __init__(self) -> None:
+        self.m = np.zeros(2)
+        self.xc = np.zeros(0)
+        self.diag = np.zeros(0)
+        self.u_cmd = np.zeros(3)
+        self.u = np.zeros(3)
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, t: float, dt: float, raw: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        self.m[:] = raw * 2 * math.pi / CPR
+        self.u_cmd[0] = 5.0 * (ref[0] - self.m[0])
+        np.clip(self.u_cmd, -1, 1, out=self.u)
+        return self.u
+
+
+def test_closed_loop_over_a_pty_with_the_serial_wire() -> None:
+    """The real serial protocol both ways: emulator thread on a pty, the runner on the host side."""
+    serial_device = pytest.importorskip("drivers.serial.device")
+    from drivers.serial import SerialTransport
+    from smric_cli.loop.runner import Runner
+    from smric_cli.loop.safety import Safety, safety_config
+    from smric_cli.loop.scheduler import Scheduler
+    from tests.test_loop_runner import ListSink, Layout
+
+    master, _slave, path = serial_device.open_pty()
+    st = TinyStepper()
+    emu = PlantEmulator(st, SerialEndpoint(serial_device.SerialDevice(master, counts_per_rev=CPR, sample_rate_hz=100)),
+                        P, watchdog_s=0.1)
+    th = threading.Thread(target=emu.run, daemon=True)
+    th.start()
+    try:
+        tr = SerialTransport()
+        tr.configure({"port": path, "period": P, "watchdog": 0.1})
+        names = ("theta", "psi")
+        cfg = safety_config({"watchdog_periods": 20}, inputs=("u1", "u2", "u3"), u_min=(-1, -1, -1),
+                            u_max=(1, 1, 1), outputs=names, measurements=names, params={})
+        n = 60
+        refs = np.zeros((n, 6))
+        refs[:, 0] = math.pi / 2 + 0.05
+
+        class Plant:
+            outputs = names
+            states = names
+            measurements = names
+            output_index = (0, 1)
+
+        layout = Layout([("t", 1), ("tick", 1), ("seq", 1), ("raw_", 2), ("m_", 2), ("u_", 3), ("fault", 1)])
+        sink = ListSink()
+        runner = Runner(tr, CountsLaw(), Safety(cfg, names, P), Scheduler(P, n_ticks=n), refs, sink, layout,
+                        Plant(), handle_signals=False)
+        result = runner.run()
+        assert result.reason is StopReason.END, result.detail
+        assert len(sink.rows) == n
+        theta = np.array([r[layout.names.index("m_0")] for r in sink.rows])
+        assert theta[-1] > theta[0] + 0.02  # the emulated plant moved toward the reference
+        assert emu.counters["commands"] > n // 2
+        # after the host's safe output and silence, the device's inputs are zero
+        for _ in range(200):
+            if not st.u.any():
+                break
+            threading.Event().wait(0.01)
+        assert not st.u.any()
+    finally:
+        emu.stop()
+        th.join(5.0)
+        emu.close()
+    assert not th.is_alive()
+
+
