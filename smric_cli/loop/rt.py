@@ -173,10 +173,14 @@ class RtSession:
     """
 
     def __init__(self, settings: RtSettings, ops: RtOps | None = None,
-                 notice: Callable[[str], None] = _notice) -> None:
+                 notice: Callable[[str], None] = _notice, helper_threads: Iterable[int] = ()) -> None:
         self.settings = settings
         self.ops = ops or RtOps()
         self.notice = notice
+        #: Native ids of threads the loop waits on for the GIL (the log writer): with a SCHED_FIFO
+        #: loop they get SCHED_FIFO one step lower, else an ordinary process preempting one of them
+        #: while it holds the GIL would stall the loop for a time slice (priority inversion).
+        self.helper_threads = list(helper_threads)
         self.records: dict[str, RtRecord] = {}
         self._undo: list[Callable[[], None]] = []
 
@@ -232,7 +236,15 @@ class RtSession:
         old = ops.get_scheduler()
         ops.set_scheduler(os.SCHED_FIFO, prio)
         self._undo.append(lambda: ops.set_scheduler(*old))
-        return f"SCHED_FIFO priority {prio}"
+        helpers = []
+        for tid in self.helper_threads:
+            try:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(max(1, prio - 1)))
+                helpers.append(tid)
+            except OSError as exc:  # the thread may have ended; the loop's own priority stands
+                self.notice(f"helper thread {tid} not raised to SCHED_FIFO ({_why(exc)})")
+        extra = f"; helper thread(s) {helpers} at {max(1, prio - 1)}" if helpers else ""
+        return f"SCHED_FIFO priority {prio}{extra}"
 
     def _mlock(self) -> str:
         self.ops.mlockall()

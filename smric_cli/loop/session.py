@@ -149,6 +149,9 @@ class RealtimeRun:
 
     def execute(self) -> tuple[RunResult, Path]:
         """RT settings on, run, RT settings off, log finalised with the stop reason; ``(result, log)``."""
+        writer = getattr(self.sink, "_thread", None)  # the journal's writer thread (see RtSession.helper_threads)
+        if writer is not None and getattr(writer, "native_id", None):
+            self.rt.helper_threads = [writer.native_id]
         self.rt.apply()
         try:
             result = self.runner.run()
