@@ -105,3 +105,48 @@ def test_missing_settings() -> None:
 
     with pytest.raises(TransportConfigError, match="missing setting"):
         SimTransport().configure({"plant": None})
+
+
+class JitterClock(FakeClock):
+    """Every wake-up late by a seeded uniform draw in [0, J): the loop's lateness, on a fake clock."""
+
+    def __init__(self, J: float, seed: int = 1) -> None:
+        super().__init__(10.0)
+        self.rng = np.random.default_rng(seed)
+        self.J = J
+
+    def sleep_until(self, t: float) -> None:
+        super().sleep_until(t)
+        self.now += self.rng.uniform(0.0, self.J)
+
+
+def test_period_jitter_stays_within_the_derived_tolerance(tmp_path: Path) -> None:
+    """Real-time sim run with wake-up jitter l_k in [0, J), J = P/10, against ``smric sim``.
+
+    Tolerance, to first order in J: the plant still advances whole periods (the sim transport
+    rounds the clock to plant ticks, |l_k| < P/2), so the only change is the measured period the
+    law integrates over, dt_k = P + l_k - l_(k-1).  Its integral states int_e = sum e_j dt_j then
+    differ by sum e_j (l_j - l_(j-1)), which summation by parts bounds by
+    B = J (2 max|e| + TV(e)) per output (e and TV over the exact run).  ric-ismc's u_i depends on
+    int_e_i through est_i = -eta_ii c_int sigma_i (c_int = c2, c4), so |du_i| <= eta_ii c_int B_i,
+    doubled for the first-order closed-loop feedback of the changed trajectory.  (A tick whose
+    sigma sits within that change of zero could switch sgn differently, a jump of 2 beta; none
+    does on this seeded run, and the assertion would show it.)
+    """
+    run, sections = example_run(10.0)
+    J = run.scenario.period / 10
+    rr = prepare(run, sections, "sim", out=tmp_path, speed=1.0, clock=JitterClock(J), handle_signals=False,
+                 log_name="jitter")
+    result, path = rr.execute()
+    assert result.reason is StopReason.END
+    assert result.stats.dt_std > J / 10  # the law really saw jittered periods
+    resp = simulate(run.plant, run.law, run.scenario)
+    e = resp.ref[:, :2] - resp.y
+    B = J * (2 * np.abs(e).max(axis=0) + np.abs(np.diff(e, axis=0)).sum(axis=0))
+    g = run.law.gains
+    sens = np.array([g["eta11"] * g["c2"], g["eta22"] * g["c4"]])
+    xc = columns(path, "xc_", run.law.states)
+    u = columns(path, "u_", run.plant.inputs)
+    assert np.all(np.abs(xc - resp.xc[:, :2]).max(axis=0) <= B)
+    assert np.all(np.abs(u - resp.u).max(axis=0) <= 2 * sens * B)
+    assert np.abs(u - resp.u).max() > 0  # and it is not trivially equal
