@@ -12,11 +12,12 @@ from smric_cli.kernels.trig import TrigSplit
 
 @dataclass(frozen=True)
 class PlantCore:
-    """Scalar cores of a plant's kernels, for the specialised loops (:mod:`smric_cli.sim.codegen`).
+    """The plant's maths as scalar cores, imported by the generated loops (:mod:`smric_cli.sim.codegen`).
 
     ``rhs(t, x, u, w, p) -> dx`` and ``measure(t, x, dx, p) -> m`` take and return tuples of
-    floats (``p`` is the parameter array).  They must be module-level functions compiled with
-    :func:`smric_cli.kernels.inline` so a generated loop can import and inline them.
+    floats (``p`` is the parameter record, :attr:`Plant.param_type`, or the parameter vector).  They
+    must be module-level functions.  Compiled with :func:`smric_cli.kernels.inline` they are
+    inlined into compiled loops; plain Python functions run the same loops as Python.
     """
 
     rhs: Callable[..., tuple[float, ...]]
@@ -38,8 +39,6 @@ class Plant:
         Signal names.  ``measurements`` is what :attr:`measure` writes for the controller.
     params
         Nominal physical parameters, in the order the kernels index them.
-    rhs, measure
-        Kernels with the signatures of :mod:`smric_cli.kernels`.
     x0
         Default initial state.
     u_min, u_max
@@ -49,7 +48,7 @@ class Plant:
     output_index
         Which entries of ``x`` are the outputs ``y`` (positions for mechanical plants).
     core
-        Optional scalar cores of ``rhs``/``measure``: the fast path of the simulation loops.
+        The scalar cores (:class:`PlantCore`): the maths of the plant, which every loop runs.
     sensed
         Indices of the states that physical sensors read (empty: all of them), for the
         ``encoders`` sensor of :mod:`smric_cli.sensors`.
@@ -68,14 +67,12 @@ class Plant:
     disturbances: tuple[str, ...]
     measurements: tuple[str, ...]
     params: dict[str, float]
-    rhs: Callable[..., None]
-    measure: Callable[..., None]
     x0: tuple[float, ...]
     u_min: tuple[float, ...]
     u_max: tuple[float, ...]
     output_index: tuple[int, ...]
+    core: PlantCore
     safe_output: tuple[float, ...] = field(default=())
-    core: PlantCore | None = None
     sensed: tuple[int, ...] = ()
     sensor: Mapping[str, Any] = field(default_factory=dict)
     param_type: type | None = None

@@ -127,8 +127,8 @@ def load_plant(name: str) -> Plant:
     return plant
 
 
-def load_controller(name: str) -> ControllerSpec:
-    spec = registry.load("controllers", name)
+def load_controller(name: str, plant: str | None = None) -> ControllerSpec:
+    spec = registry.load("controllers", name, plant)
     if not isinstance(spec, ControllerSpec):
         raise ConfigError(f"registered controller {name!r} is not a ControllerSpec", "controller.name")
     return spec
@@ -144,7 +144,7 @@ def build_run(cfg: dict[str, Any], origin: str, controller: str | None = None) -
     name = controller or cfg.get("controller", {}).get("name")
     if not name:
         raise ConfigError("missing controller.name (or give --controller)", origin)
-    spec = load_controller(name)
+    spec = load_controller(name, plant.name)
     if plant.name not in spec.plants:
         raise ConfigError(f"controller {name!r} is written for {', '.join(spec.plants)}, not {plant.name!r}",
                           "controller.name")
@@ -179,8 +179,7 @@ def build_run(cfg: dict[str, Any], origin: str, controller: str | None = None) -
                         references=refs, x0=x0a, params=params)
     resolved = copy.deepcopy(cfg)
     resolved.setdefault("controller", {})["name"] = name
-    resolved["controllers"] = {name: {"gains": {k: v for k, v in law.gains.items()},
-                                      "options": {**spec.options, **ccfg.get("options", {})}}}
+    resolved["controllers"] = {name: {"gains": dict(law.gains), "options": dict(law.options)}}
     resolved["origin"] = origin
     return Run(plant=plant, law=law, scenario=scenario, report=report, config=resolved)
 

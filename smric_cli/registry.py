@@ -21,13 +21,17 @@ from smric_cli.errors import PluginError, UnknownNameError
 
 KINDS = ("plants", "controllers", "transports")
 
-_BUILTIN: dict[str, dict[str, str]] = {
-    "plants": {"example": "plants.example:PLANT"},
+#: name -> "module:attribute", or, for a law written for several plants, plant name -> "module:attribute".
+_BUILTIN: dict[str, dict[str, str | dict[str, str]]] = {
+    "plants": {"example": "plants.example:PLANT", "ce150": "plants.ce150:PLANT"},
     "controllers": {
         "ndobc": "smric_cli.controllers.example:NDOBC",
-        "ndob-ismc": "smric_cli.controllers.example:NDOB_ISMC",
+        "ndob-ismc": {"example": "smric_cli.controllers.example:NDOB_ISMC",
+                      "ce150": "smric_cli.controllers.ce150:NDOB_ISMC"},
         "ismc": "smric_cli.controllers.example:ISMC",
-        "ric-ismc": "smric_cli.controllers.example:RIC_ISMC",
+        "ric-ismc": {"example": "smric_cli.controllers.example:RIC_ISMC",
+                     "ce150": "smric_cli.controllers.ce150:RIC_ISMC"},
+        "smric": "smric_cli.controllers.ce150:SMRIC",
     },
     "transports": {
         "sim": "drivers.sim:SimTransport",
@@ -41,7 +45,8 @@ _SINGULAR = {"plants": "plant", "controllers": "controller", "transports": "tran
 
 def available(kind: str) -> dict[str, str]:
     """Names of ``kind`` mapped to where each comes from (``built-in`` or the distribution)."""
-    found = {name: f"built-in ({target})" for name, target in _BUILTIN[kind].items()}
+    found = {name: f"built-in ({target if isinstance(target, str) else ', '.join(f'{p}: {t}' for p, t in target.items())})"
+             for name, target in _BUILTIN[kind].items()}
     for ep in entry_points(group=f"smric.{kind}"):
         if ep.name not in found:  # built-ins win: a plugin cannot shadow them silently
             dist = ep.dist.name if ep.dist is not None else "?"
@@ -49,8 +54,8 @@ def available(kind: str) -> dict[str, str]:
     return dict(sorted(found.items()))
 
 
-def load(kind: str, name: str) -> Any:
-    """Import and return the registered object ``name`` of ``kind``.
+def load(kind: str, name: str, plant: str | None = None) -> Any:
+    """Import and return the registered object ``name`` of ``kind`` (for ``plant``, where it matters).
 
     Raises
     ------
@@ -60,6 +65,10 @@ def load(kind: str, name: str) -> Any:
         The entry exists but cannot be imported.
     """
     target = _BUILTIN[kind].get(name)
+    if isinstance(target, dict):  # one name, one law per plant
+        if plant not in target:
+            raise UnknownNameError(f"{_SINGULAR[kind]} for plant {plant!r}", name, [])
+        target = target[plant]
     if target is None:
         matches = [ep for ep in entry_points(group=f"smric.{kind}") if ep.name == name]
         if not matches:

@@ -1,4 +1,4 @@
-"""simulate_batch: equivalence to simulate, determinism, specialised == generic == Python, perturb."""
+"""simulate_batch: equivalence to simulate, determinism, compiled == Python, perturb."""
 
 from __future__ import annotations
 
@@ -8,23 +8,23 @@ import numpy as np
 import pytest
 
 from plants.example import PLANT
-from smric_cli.kernels import is_compiled
+from smric_cli.sim import codegen
 from smric_cli.errors import ConfigError
 from smric_cli.controllers.example import ISMC, RIC_ISMC
 from smric_cli.signals import Constant, Sine, paper_w1, paper_w2
 from smric_cli.sim.batch import perturb, simulate_batch
 from smric_cli.sim.engine import Scenario, simulate
 
-COMPILED = is_compiled(PLANT.rhs)
+ISMC_NOMINAL = ISMC.build({"c1": 4, "c2": 4, "c3": 4, "c4": 4}, {"surface": "nominal"})
+COMPILED = codegen.compiles(PLANT, ISMC_NOMINAL)
 
 
 def needs(method: str) -> None:
     """Skip a test of a compiled loop where nothing is compiled (``SMRIC_NO_JIT=1``)."""
-    if method in ("generic", "specialised") and not COMPILED:
+    if method == "compiled" and not COMPILED:
         pytest.skip(f"the {method} loop needs compiled kernels (SMRIC_NO_JIT or no numba)")
 
 
-ISMC_NOMINAL = ISMC.build({"c1": 4, "c2": 4, "c3": 4, "c4": 4}, {"surface": "nominal"})
 RIC_MEASURED = RIC_ISMC.build({}, {"switching": "sat", "phi": 0.05})
 
 
@@ -45,34 +45,38 @@ def metrics_from_log(resp, onset: float, residual_from: float) -> dict[str, np.n
 
 
 @pytest.mark.parametrize("law", [ISMC_NOMINAL, RIC_MEASURED], ids=["ismc-nominal", "ric-ismc-measured"])
-@pytest.mark.parametrize("method", ["generic", "auto"])
+@pytest.mark.parametrize("method", ["python", "auto"])
 def test_single_nominal_plant_matches_simulate(law, method) -> None:
     needs(method)
-    sc = scenario(duration=2.0)
+    full = method == "auto"  # the Python loop is slow: a shorter run
+    sc = scenario(duration=2.0 if full else 0.3)
+    onset, rf = (0.3, 1.0) if full else (0.1, 0.2)
     resp = simulate(PLANT, law, sc)
-    res = simulate_batch(PLANT, law, sc, PLANT.param_vector()[None, :], onset=0.3, residual_from=1.0,
+    res = simulate_batch(PLANT, law, sc, PLANT.param_vector()[None, :], onset=onset, residual_from=rf,
                          method=method)
-    ref = metrics_from_log(resp, 0.3, 1.0)
+    ref = metrics_from_log(resp, onset, rf)
     for name, value in ref.items():
         np.testing.assert_allclose(getattr(res, name)[0], value, rtol=0, atol=1e-9, err_msg=name)
-    np.testing.assert_allclose(res.x_final[0], resp.x[-1], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(res.xc_final[0], resp.xc[-1], rtol=0, atol=1e-12)
+    if not res.vector_math:  # the same loop and the same libm: the same bits
+        np.testing.assert_array_equal(res.x_final[0], resp.x[-1])
+    np.testing.assert_allclose(res.x_final[0], resp.x[-1], rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(res.xc_final[0], resp.xc[-1], rtol=1e-12, atol=1e-14)
     assert res.finite[0] and res.rows[0] == len(resp.t)
 
 
-def test_specialised_equals_generic_bitwise_on_perturbed_plants() -> None:
-    needs("specialised")
+def test_compiled_batch_equals_python_batch_bitwise_on_perturbed_plants() -> None:
+    needs("compiled")
     P = perturb(PLANT, 37, 0.3, seed=3)  # not a multiple of the thread count
-    sc = scenario(duration=0.5)
+    sc = scenario(duration=0.1)
     for law in (ISMC_NOMINAL, RIC_MEASURED):
-        a = simulate_batch(PLANT, law, sc, P, onset=0.1, method="generic")
-        b = simulate_batch(PLANT, law, sc, P, onset=0.1, method="specialised", vector_math=False)
-        assert a.method == "generic" and b.method == "specialised" and not b.vector_math
+        a = simulate_batch(PLANT, law, sc, P, onset=0.05, method="python")
+        b = simulate_batch(PLANT, law, sc, P, onset=0.05, method="compiled", vector_math=False)
+        assert a.method == "python" and b.method == "compiled" and not b.vector_math
         for name in ("iae", "ise", "emax", "eres", "efinal", "x_final", "xc_final", "rows"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 
-@pytest.mark.parametrize("method", ["generic", "specialised"])
+@pytest.mark.parametrize("method", ["compiled"])
 def test_independent_of_chunking_and_threads(method) -> None:
     needs(method)
     numba = pytest.importorskip("numba")
@@ -94,24 +98,6 @@ def test_independent_of_chunking_and_threads(method) -> None:
             np.testing.assert_array_equal(getattr(base, name), getattr(other, name), err_msg=name)
 
 
-def test_python_fallback_matches_compiled() -> None:
-    if not is_compiled(PLANT.rhs):
-        pytest.skip("kernels are not compiled here (SMRIC_NO_JIT or no numba)")
-    plant = dataclasses.replace(PLANT, rhs=PLANT.rhs.py_func, measure=PLANT.measure.py_func, core=None)
-    law = dataclasses.replace(RIC_MEASURED, init=RIC_MEASURED.init.py_func,
-                              output=RIC_MEASURED.output.py_func, deriv=RIC_MEASURED.deriv.py_func,
-                              core=None)
-    P = perturb(PLANT, 3, 0.3, seed=2)
-    sc = scenario(duration=0.05)
-    fast = simulate_batch(PLANT, RIC_MEASURED, sc, P, onset=0.0)
-    slow = simulate_batch(plant, law, sc, P, onset=0.0)
-    assert slow.method == "python" and not slow.compiled
-    for name in ("iae", "ise", "emax", "eres", "efinal", "x_final", "xc_final"):
-        np.testing.assert_allclose(getattr(slow, name), getattr(fast, name), rtol=0, atol=1e-12, err_msg=name)
-    with pytest.raises(ConfigError, match="no compiled scalar cores"):
-        simulate_batch(plant, law, sc, P, onset=0.0, method="specialised")
-
-
 def test_divergence_is_reported_like_simulate() -> None:
     # a huge input gain makes the sampled sliding-mode loop blow up within the run
     params = PLANT.param_vector({"b1": 1e6, "b2": 1e6})
@@ -119,7 +105,7 @@ def test_divergence_is_reported_like_simulate() -> None:
     resp = simulate(PLANT, ISMC_NOMINAL, dataclasses.replace(sc, params=params))
     assert not resp.completed
     P = np.vstack([PLANT.param_vector(), params])
-    for method in ("generic", "specialised") if COMPILED else ("python",):
+    for method in ("python", "compiled") if COMPILED else ("python",):
         res = simulate_batch(PLANT, ISMC_NOMINAL, sc, P, onset=0.0, residual_from=0.0, method=method)
         assert res.finite.tolist() == [True, False]
         assert res.rows[1] == len(resp.t)
@@ -133,16 +119,26 @@ def test_divergence_is_reported_like_simulate() -> None:
 
 def test_plain_python_plant_that_diverges_stops_like_a_compiled_one() -> None:
     # math.sin(inf) raises in Python where compiled code returns NaN: the Python path must stop, not crash
-    plant = dataclasses.replace(PLANT, rhs=getattr(PLANT.rhs, "py_func", PLANT.rhs),
-                                measure=getattr(PLANT.measure, "py_func", PLANT.measure), core=None)
     sc = dataclasses.replace(scenario(duration=0.5), params=PLANT.param_vector({"b1": 1e6, "b2": 1e6}))
-    slow = simulate(plant, ISMC_NOMINAL, sc)
+    slow = simulate(PLANT, ISMC_NOMINAL, sc, loop="python")
     assert slow.loop == "python" and not slow.completed and "non-finite" in slow.message
     if COMPILED:
         fast = simulate(PLANT, ISMC_NOMINAL, sc)
         assert len(slow.t) == len(fast.t)
-    res = simulate_batch(plant, ISMC_NOMINAL, sc, sc.params[None, :], onset=0.0)
+    res = simulate_batch(PLANT, ISMC_NOMINAL, sc, sc.params[None, :], onset=0.0, method="python")
     assert res.method == "python" and res.rows[0] == len(slow.t) and np.isnan(res.x_final[0]).all()
+
+
+def test_python_guard_turns_math_errors_into_nan() -> None:
+    from smric_cli.sim.pyguard import nan_on_math_error
+
+    import math
+
+    guarded = nan_on_math_error(lambda x: (math.sin(x), 1.0), (math.nan, math.nan))
+    assert guarded(0.0) == (0.0, 1.0)
+    assert all(math.isnan(v) for v in guarded(math.inf))
+    with pytest.raises(ValueError, match="not arithmetic"):
+        nan_on_math_error(lambda: (_ for _ in ()).throw(ValueError("not arithmetic")), (math.nan,))()
 
 
 def test_perturb_seeded_and_bounded() -> None:
@@ -174,8 +170,8 @@ def test_to_table_has_one_row_per_plant() -> None:
 
 def test_stopped_plants_have_no_final_state_on_any_path() -> None:
     P = np.vstack([PLANT.param_vector(), PLANT.param_vector({"b1": 1e6, "b2": 1e6})])
-    sc = scenario(duration=0.3)
-    for method in ("generic", "specialised") if COMPILED else ("python",):
+    sc = scenario(duration=0.1)
+    for method in ("python", "compiled") if COMPILED else ("python",):
         res = simulate_batch(PLANT, RIC_MEASURED, sc, P, onset=0.1, method=method)
         assert res.finite.tolist() == [True, False], method
         assert np.isfinite(res.x_final[0]).all() and np.isnan(res.x_final[1]).all(), method

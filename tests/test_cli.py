@@ -93,24 +93,36 @@ def test_blow_up_keeps_the_log(tmp_path: Path) -> None:
 
 
 PLUGIN = '''
-"""A third-party controller in plain Python (no numba): the slow path."""
-from smric_cli.controllers.base import ControllerSpec, ControlLaw
+"""A third-party controller in plain Python (no numba): the generated loop runs as Python."""
+from typing import NamedTuple
 
-def init(m, ref, g, xc):
-    pass
+from smric_cli.controllers.base import ControllerSpec, ControlLaw, LawCore
 
-def output(t, m, ref, xc, g, u, diag):
+
+class Gains(NamedTuple):
+    kp: float
+    kd: float
+
+
+def init(m, ref, g):
+    return ()
+
+
+def output(t, m, ref, xc, g):
     # a PD law on the example's outputs; good enough to keep it finite for a second
-    u[0] = -g[0] * (m[0] - ref[0]) - g[1] * m[4]
-    u[1] = -g[0] * (m[1] - ref[1]) - g[1] * m[5]
-    diag[0] = u[0]
+    u1 = -g.kp * (m[0] - ref[0]) - g.kd * m[4]
+    u2 = -g.kp * (m[1] - ref[1]) - g.kd * m[5]
+    return (u1, u2), (u1,)
 
-def deriv(t, m, ref, xc, g, dxc):
-    pass
+
+def deriv(t, m, ref, xc, g):
+    return ()
+
 
 def build(gains, options):
-    return ControlLaw(name="plain-pd", gains=dict(gains), states=(), diagnostics=("dhat1",),
-                      init=init, output=output, deriv=deriv)
+    return ControlLaw(name="plain-pd", gains=dict(gains), options={}, record=Gains(**gains), states=(),
+                      diagnostics=("dhat1",), core=LawCore(init=init, output=output, deriv=deriv))
+
 
 SPEC = ControllerSpec(name="plain-pd", description="third-party PD", plants=("example",),
                       gains={"kp": 1.0, "kd": 1.0}, build_law=build)
@@ -158,7 +170,7 @@ def test_monte_carlo_vector_math_is_a_config_key(tmp_path: Path) -> None:
                     "--out", str(tmp_path), "--no-report")
     assert code == 0 and "libm sines" in out, out
     meta = json.loads(pq.read_schema(tmp_path / "ric-ismc-mc.parquet").metadata[b"smric"])
-    assert meta["monte_carlo"]["vector_math"] is False and meta["monte_carlo"]["method"] == "specialised"
+    assert meta["monte_carlo"]["vector_math"] is False and meta["monte_carlo"]["method"] == "compiled"
     code, out = run("sim", "--monte-carlo", "4", "--duration", "0.1", "--set", "monte_carlo.vector_math=yes",
                     "--out", str(tmp_path / "b"), "--no-report")
     assert code == 2 and out.strip().count("\n") == 0, out

@@ -13,7 +13,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plants.example.dynamics import rhs
+from arrays import law_deriv, law_output, rhs
 from smric_cli.controllers.example import ISMC, NDOB_ISMC, NDOBC, RIC_ISMC
 
 P = np.ones(10)  # nominal parameters
@@ -43,7 +43,7 @@ def _flow_derivative(phi, x, xc, t, u, w, law, r):  # type: ignore[no-untyped-de
     rhs(t, x, u, w, P, dx)
     m = np.concatenate([x, dx[0:2]])
     dxc = np.zeros(xc.size)
-    law.deriv(t, m, _ref(t, r), xc, law.gain_vector, dxc)
+    law_deriv(law, t, m, _ref(t, r), xc, dxc)
     plus = phi(x + H * dx, xc + H * dxc, t + H)
     minus = phi(x - H * dx, xc - H * dxc, t - H)
     return (plus - minus) / (2 * H)
@@ -53,7 +53,7 @@ def _output(law, t, x, xc, r, w=np.zeros(2)):  # type: ignore[no-untyped-def]
     m = np.concatenate([x, _ydot(x, w)])
     u = np.zeros(2)
     diag = np.zeros(len(law.diagnostics))
-    law.output(t, m, _ref(t, r), xc, law.gain_vector, u, diag)
+    law_output(law, t, m, _ref(t, r), xc, u, diag)
     return u, diag
 
 

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import signal
 
-from plants.example.dynamics import rhs
+from arrays import law_output, rhs
 from smric_cli.controllers import filters
 from smric_cli.controllers.example import ISMC, RIC_ISMC
 from smric_cli.controllers.framework import (SMRIC, SlidingSurface, control_law, example_output_smric,
@@ -23,7 +23,7 @@ gain = st.floats(0.0, 30.0)
 def _kernel_u(law, m, ref, xc):  # type: ignore[no-untyped-def]
     u = np.zeros(2)
     diag = np.zeros(len(law.diagnostics))
-    law.output(0.0, m, ref, xc, law.gain_vector, u, diag)
+    law_output(law, 0.0, m, ref, xc, u, diag)
     return u
 
 

@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from plants.example import PLANT
-from plants.example.dynamics import rhs
+from arrays import law_deriv, law_init, law_output, rhs
 from smric_cli.controllers.example import NDOBC
 from smric_cli.sim.engine import Scenario, simulate
 from smric_cli.signals import Constant
@@ -24,10 +24,9 @@ P = np.ones(10)
 
 def _rk4_closed_loop(law, x0: np.ndarray, w: np.ndarray, T: float, h: float):  # type: ignore[no-untyped-def]
     """Plant and observer integrated together by RK4, control recomputed at every stage (no ZOH)."""
-    g = law.gain_vector
     ref = np.zeros(6)
     xc = np.zeros(4)
-    law.init(np.concatenate([x0, np.zeros(2)]), ref, g, xc)
+    law_init(law, np.concatenate([x0, np.zeros(2)]), ref, xc)
     z = np.concatenate([x0, xc])
     u = np.zeros(2)
     diag = np.zeros(len(law.diagnostics))
@@ -37,16 +36,16 @@ def _rk4_closed_loop(law, x0: np.ndarray, w: np.ndarray, T: float, h: float):  #
         dx = np.zeros(4)
         rhs(t, x, np.zeros(2), w, P, dx)  # y' does not depend on u: the measurement is exact
         m = np.concatenate([x, dx[0:2]])
-        law.output(t, m, ref, c, g, u, diag)
+        law_output(law, t, m, ref, c, u, diag)
         rhs(t, x, u, w, P, dx)
         dc = np.zeros(4)
-        law.deriv(t, m, ref, c, g, dc)
+        law_deriv(law, t, m, ref, c, dc)
         return np.concatenate([dx, dc])
 
     n = int(round(T / h))
     ts = np.arange(n + 1) * h
     what = np.empty((n + 1, 2))
-    lg = g[4]
+    lg = law.record.l
     for k in range(n + 1):
         what[k] = z[4:6] + lg * z[0:2]  # w_hat = z + l (x1, x2)
         if k == n:

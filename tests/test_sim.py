@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from plants.example import PLANT
-from smric_cli.kernels import is_compiled
 from smric_cli.config import build_run, load_config
 from smric_cli.controllers.example import ISMC, RIC_ISMC
 from smric_cli.signals import Constant, paper_w1, paper_w2
+from smric_cli.sim import codegen
 from smric_cli.sim.engine import Scenario, simulate, simulate_continuous
 
 
@@ -33,7 +33,7 @@ def test_reference_workload_bit_for_bit() -> None:
     z = simulate_continuous(PLANT, law, sc)
     ref = [0.28573681433546433, -1.0317363355662474, -1.2130987806917157, 2.05925917147158,
            5.578698866249824, -12.791270997378488]
-    np.testing.assert_allclose(z, ref, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(z, ref)  # bit for bit, as claimed
 
 
 def test_zoh_converges_to_continuous_control_as_period_shrinks() -> None:
@@ -47,20 +47,6 @@ def test_zoh_converges_to_continuous_control_as_period_shrinks() -> None:
         errs.append(np.max(np.abs(r.x[-1] - cont[:4])))
     assert errs[0] > errs[1] > errs[2]
     assert errs[2] < 2e-2
-
-
-def test_python_slow_path_matches_compiled_kernels() -> None:
-    if not is_compiled(PLANT.rhs):
-        pytest.skip("kernels are not compiled here (SMRIC_NO_JIT or no numba): nothing to compare with")
-    plant = dataclasses.replace(PLANT, rhs=PLANT.rhs.py_func, measure=PLANT.measure.py_func, core=None)
-    law = RIC_ISMC.build()
-    slow_law = dataclasses.replace(law, init=law.init.py_func, output=law.output.py_func, deriv=law.deriv.py_func,
-                                   core=None)
-    fast = simulate(PLANT, law, _scenario(0.05))
-    slow = simulate(plant, slow_law, _scenario(0.05))
-    assert fast.compiled and not slow.compiled
-    np.testing.assert_allclose(slow.x, fast.x, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(slow.diag, fast.diag, rtol=0, atol=1e-12)
 
 
 def test_blow_up_stops_cleanly_and_keeps_rows() -> None:
@@ -84,18 +70,20 @@ def test_config_period_must_be_positive() -> None:
 
 
 @pytest.mark.parametrize("name", ["ndobc", "ndob-ismc", "ismc", "ric-ismc"])
-def test_specialised_loop_equals_generic_loop_bit_for_bit(name: str) -> None:
-    """The generated loop (scalar cores inlined) and the function-pointer loop are one algorithm."""
+def test_compiled_loop_equals_the_same_loop_run_as_python_bit_for_bit(name: str) -> None:
+    """One generated module, two forms: numba-compiled and plain Python give the same bits."""
     from smric_cli.config import load_controller
 
+    if not codegen.compiles(PLANT, RIC_ISMC.build()):
+        pytest.skip("numba is off here (SMRIC_NO_JIT or no numba): nothing compiled to compare with")
     spec = load_controller(name)
     law = spec.build(options={"switching": "sat", "phi": 0.05}) if spec.options else spec.build()
-    sc = dataclasses.replace(_scenario(6.0), x0=np.array([0.2, -0.1, 0.05, 0.0]))
-    fast = simulate(PLANT, law, sc, loop="specialised")
-    slow = simulate(PLANT, law, sc, loop="generic")
-    assert fast.loop == "specialised" and slow.loop == "generic"
+    sc = dataclasses.replace(_scenario(0.5), x0=np.array([0.2, -0.1, 0.05, 0.0]))
+    fast = simulate(PLANT, law, sc, loop="compiled")
+    slow = simulate(PLANT, law, sc, loop="python")
+    assert fast.compiled and fast.loop == "compiled" and slow.loop == "python" and not slow.compiled
     for a, b in ((fast.x, slow.x), (fast.u_cmd, slow.u_cmd), (fast.diag, slow.diag), (fast.xc, slow.xc)):
         np.testing.assert_array_equal(a, b)
-    cont = dataclasses.replace(sc, period=0.0, step=1e-3, duration=2.0)
-    np.testing.assert_array_equal(simulate_continuous(PLANT, law, cont, loop="specialised"),
-                                  simulate_continuous(PLANT, law, cont, loop="generic"))
+    cont = dataclasses.replace(sc, period=0.0, step=1e-3, duration=0.2)
+    np.testing.assert_array_equal(simulate_continuous(PLANT, law, cont, loop="compiled"),
+                                  simulate_continuous(PLANT, law, cont, loop="python"))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 import subprocess
 import sys
@@ -17,7 +19,7 @@ from smric_cli.controllers.example import ISMC, NDOB_ISMC, NDOBC, RIC_ISMC
 from smric_cli.errors import ConfigError
 from smric_cli.sim import vecmath
 from smric_cli.sim.batch import perturb, simulate_batch
-from smric_cli.sim.engine import Scenario
+from smric_cli.sim.engine import Scenario, simulate
 from smric_cli.signals import Constant, paper_w1, paper_w2
 
 numba = pytest.importorskip("numba")
@@ -74,7 +76,7 @@ finite = st.floats(-20, 20, allow_nan=False)
 @given(x=st.tuples(finite, finite, finite, finite), u=st.tuples(finite, finite), w=st.tuples(finite, finite),
        scale=st.lists(st.floats(0.5, 1.5), min_size=10, max_size=10))
 def test_example_trig_split_is_its_rhs_bit_for_bit(x, u, w, scale) -> None:
-    p = PLANT.param_vector() * np.array(scale)
+    p = PLANT.kernel_params(PLANT.param_vector() * np.array(scale))
     split = PLANT.core.trig
     args = split.args(0.0, x, p)
     values = tuple(getattr(math, f)(a) for f, a in zip(split.funcs, args))
@@ -89,7 +91,7 @@ LAWS = [NDOBC.build({}, {})] + [spec.build({}, {"switching": sw}) for spec in (N
 @given(m=st.tuples(*[finite] * 6), ref=st.tuples(*[finite] * 6), xc=st.tuples(*[finite] * 4),
        law=st.sampled_from(LAWS))
 def test_example_law_output_splits_are_their_cores_bit_for_bit(m, ref, xc, law) -> None:
-    core, g = law.core, law.gain_vector
+    core, g = law.core, law.record
     xc = xc[:len(law.states)]
     args = core.trig.args(0.0, m, ref, xc, g)
     values = tuple(getattr(math, f)(a) for f, a in zip(core.trig.funcs, args))
@@ -127,11 +129,11 @@ def test_batch_vector_math_agrees_with_libm(law) -> None:
 def test_vector_math_requested_where_impossible_is_one_clear_error() -> None:
     law = RIC_ISMC.build({}, {})
     P = PLANT.param_vector()[None, :]
-    with pytest.raises(ConfigError, match="vector math is not available: the generic loop"):
-        simulate_batch(PLANT, law, _scenario(0.01), P, onset=0.0, method="generic", vector_math=True)
+    with pytest.raises(ConfigError, match="vector math is not available: the python loop"):
+        simulate_batch(PLANT, law, _scenario(0.01), P, onset=0.0, method="python", vector_math=True)
     with pytest.raises(ConfigError, match="'auto', true or false"):
         simulate_batch(PLANT, law, _scenario(0.01), P, onset=0.0, vector_math="yes")
-    res = simulate_batch(PLANT, law, _scenario(0.01), P, onset=0.0, method="generic")  # auto: quietly libm
+    res = simulate_batch(PLANT, law, _scenario(0.01), P, onset=0.0, method="python")  # auto: quietly libm
     assert not res.vector_math
 
 
@@ -142,11 +144,11 @@ def test_two_angles_sin_and_cos_through_the_batch() -> None:
     law = RIC_ISMC.build({}, {})
     P = perturb(TRIG, 20, 0.3, seed=2)
     sc = _scenario(5.0)
-    generic = simulate_batch(TRIG, law, sc, P, onset=4.0, method="generic")
-    exact = simulate_batch(TRIG, law, sc, P, onset=4.0, method="specialised", vector_math=False)
-    vector = simulate_batch(TRIG, law, sc, P, onset=4.0, method="specialised", vector_math=True)
+    exact = simulate_batch(TRIG, law, sc, P, onset=4.0, method="compiled", vector_math=False)
+    vector = simulate_batch(TRIG, law, sc, P, onset=4.0, method="compiled", vector_math=True)
     nominal = simulate_batch(PLANT, law, sc, P, onset=4.0, vector_math=False)
+    one = simulate(TRIG, law, dataclasses.replace(sc, params=P[3]))  # the sampled loop, with libm
+    np.testing.assert_array_equal(exact.x_final[3], one.x[-1])
     for name in ("iae", "ise", "emax", "eres", "efinal", "x_final", "xc_final", "rows"):
-        np.testing.assert_array_equal(getattr(generic, name), getattr(exact, name), err_msg=name)
         np.testing.assert_allclose(getattr(vector, name), getattr(exact, name), rtol=1e-9, atol=1e-12, err_msg=name)
     assert not np.array_equal(nominal.x_final, exact.x_final)  # the cosine term is really there

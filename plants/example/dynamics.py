@@ -10,20 +10,35 @@ reference bit for bit (a factor 1.0 is exact in IEEE arithmetic).
 
 The maths is written once, in the scalar cores ``rhs_given`` (the right-hand side with
 ``sin x1`` passed in, for batches that vectorise the sine: :class:`smric_cli.kernels.TrigSplit`) and
-``measure_core``.  ``rhs_core`` is ``rhs_given`` at ``math.sin(x1)``, and the array kernels ``rhs``
-and ``measure`` (the generic interface of :mod:`smric_cli.kernels`) only unpack and pack around them.
+``measure_core``; ``rhs_core`` is ``rhs_given`` at ``math.sin(x1)``.  Parameters are read by name
+from a :class:`Params` record.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
-import numpy as np
+from smric_cli.kernels import inline
 
-from smric_cli.kernels import MEASURE, RHS, inline, kernel
 
-#: Parameter names, in kernel order.
-PARAM_NAMES = ("a1", "a2", "a3", "a4", "a5", "a6", "b1", "b2", "kw1", "kw2")
+class Params(NamedTuple):
+    """Coefficients of (1), all 1 nominally (dimensionless)."""
+
+    a1: float = 1.0   #: -a1 x1 in x1'
+    a2: float = 1.0   #: a2 x1 x2 in x1'
+    a3: float = 1.0   #: a3 x3 in x1'
+    a4: float = 1.0   #: a4 sin x1 in x2'
+    a5: float = 1.0   #: a5 x2^2 in x2'
+    a6: float = 1.0   #: a6 x4 in x2'
+    b1: float = 1.0   #: input gain of u1
+    b2: float = 1.0   #: input gain of u2
+    kw1: float = 1.0  #: gain of w1
+    kw2: float = 1.0  #: gain of w2
+
+
+#: Parameter names, in record order.
+PARAM_NAMES = Params._fields
 
 Vec = tuple[float, ...]
 
@@ -33,43 +48,29 @@ TRIG_FUNCS = ("sin",)
 
 
 @inline
-def trig_args(t: float, x: Vec, p: np.ndarray) -> tuple[float]:
+def trig_args(t: float, x: Vec, p: Params) -> tuple[float]:
     """The one angle whose sine (1) needs: ``x1``."""
     return (x[0],)
 
 
 @inline
-def rhs_given(t: float, x: Vec, u: Vec, w: Vec, p: np.ndarray, trig: tuple[float]) -> Vec:
+def rhs_given(t: float, x: Vec, u: Vec, w: Vec, p: Params, trig: tuple[float]) -> Vec:
     """State derivative of plant (1), with ``trig[0] = sin x1``."""
     x1 = x[0]
     x2 = x[1]
-    return (-p[0] * x1 + p[1] * (x1 * x2) + p[2] * x[2] + p[8] * w[0],
-            p[3] * trig[0] + p[4] * (x2 * x2) + p[5] * x[3] + p[9] * w[1],
-            x[3] + p[6] * u[0],
-            p[7] * u[1])
+    return (-p.a1 * x1 + p.a2 * (x1 * x2) + p.a3 * x[2] + p.kw1 * w[0],
+            p.a4 * trig[0] + p.a5 * (x2 * x2) + p.a6 * x[3] + p.kw2 * w[1],
+            x[3] + p.b1 * u[0],
+            p.b2 * u[1])
 
 
 @inline
-def rhs_core(t: float, x: Vec, u: Vec, w: Vec, p: np.ndarray) -> Vec:
+def rhs_core(t: float, x: Vec, u: Vec, w: Vec, p: Params) -> Vec:
     """State derivative of plant (1)."""
     return rhs_given(t, x, u, w, p, (math.sin(trig_args(t, x, p)[0]),))
 
 
 @inline
-def measure_core(t: float, x: Vec, dx: Vec, p: np.ndarray) -> Vec:
+def measure_core(t: float, x: Vec, dx: Vec, p: Params) -> Vec:
     """Full state plus an ideal differentiator of the outputs: ``m = (x1..x4, y1', y2')``."""
     return (x[0], x[1], x[2], x[3], dx[0], dx[1])
-
-
-@kernel(RHS)
-def rhs(t: float, x: np.ndarray, u: np.ndarray, w: np.ndarray, p: np.ndarray, dx: np.ndarray) -> None:
-    d = rhs_core(t, (x[0], x[1], x[2], x[3]), (u[0], u[1]), (w[0], w[1]), p)
-    for i in range(4):
-        dx[i] = d[i]
-
-
-@kernel(MEASURE)
-def measure(t: float, x: np.ndarray, dx: np.ndarray, p: np.ndarray, m: np.ndarray) -> None:
-    v = measure_core(t, (x[0], x[1], x[2], x[3]), (dx[0], dx[1], dx[2], dx[3]), p)
-    for i in range(6):
-        m[i] = v[i]

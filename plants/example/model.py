@@ -1,9 +1,8 @@
 """The :class:`~plants.base.Plant` record of the numerical example."""
 
 from plants.base import Plant, PlantCore
+from plants.example.dynamics import PARAM_NAMES, TRIG_FUNCS, Params, measure_core, rhs_core, rhs_given, trig_args
 from smric_cli.kernels import TrigSplit
-from plants.example.dynamics import (PARAM_NAMES, TRIG_FUNCS, measure, measure_core, rhs, rhs_core,
-                                     rhs_given, trig_args)
 
 PLANT = Plant(
     name="example",
@@ -14,8 +13,6 @@ PLANT = Plant(
     disturbances=("w1", "w2"),
     measurements=("x1", "x2", "x3", "x4", "y1_dot", "y2_dot"),
     params={name: 1.0 for name in PARAM_NAMES},
-    rhs=rhs,
-    measure=measure,
     x0=(0.0, 0.0, 0.0, 0.0),
     # The example has no physical actuator; limits are wide enough never to bind in the paper's runs.
     u_min=(-1e6, -1e6),
@@ -23,4 +20,5 @@ PLANT = Plant(
     output_index=(0, 1),
     core=PlantCore(rhs=rhs_core, measure=measure_core,
                    trig=TrigSplit(args=trig_args, funcs=TRIG_FUNCS, given=rhs_given)),
+    param_type=Params,
 )

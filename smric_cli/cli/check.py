@@ -273,7 +273,7 @@ def run_config_terms(doc: dict[str, Any], label: str, controller: str | None = N
         raise ConfigError("the run config names no controller (controller.name); give --controller", label)
     where = f"{label}:controllers.{name}" if controller is None else "--controller"
     try:
-        spec = load_controller(name)
+        spec = load_controller(name, (doc.get("plant") or {}).get("name"))
     except LookupError as exc:  # UnknownNameError: say which flag or key named it
         raise ConfigError(str(exc), where) from None
     table = (doc.get("controllers") or {}).get(name) or {}

@@ -18,6 +18,9 @@ COMMANDS = {
     "check": "smric_cli.cli.check:check",
     "plugins": "smric_cli.cli.plugins:plugins",
     "bench": "smric_cli.cli.bench:bench",
+    "run": "smric_cli.cli.run:run",
+    "emulate": "smric_cli.cli.emulate:emulate",
+    "recover": "smric_cli.cli.recover:recover",
 }
 #: One line each for ``smric --help``, so listing the commands imports none of them.
 SUMMARIES = {
@@ -25,7 +28,10 @@ SUMMARIES = {
     "report": "Metrics, plots and HTML/Markdown reports from run logs.",
     "check": "Check the Lyapunov conditions (44), (45) of Theorem 1 for a config.",
     "plugins": "List plants, controllers and transports with their origin.",
-    "bench": "Benchmarks of smric against compiled reference code.",
+    "bench": "Benchmarks: the simulation against compiled C, the real-time loop and its wires.",
+    "run": "Run a controller in a fixed-rate real-time loop against a plant through a transport.",
+    "emulate": "Emulate a plant behind a wire (serial pty, CAN slcan/socketcand) for smric run.",
+    "recover": "Turn a crashed run's journal into a Parquet run log.",
 }
 
 
@@ -59,6 +65,6 @@ class LazyGroup(click.Group):
 def cli() -> None:
     """SMRIC: sliding mode control with a robust internal-loop compensator.
 
-    Simulate the paper's plants and controllers, report on run logs, and check the Lyapunov
-    conditions of Theorem 1.
+    Simulate the paper's plants and controllers, run them in real time against hardware or an
+    emulator, report on run logs, and check the Lyapunov conditions of Theorem 1.
     """

@@ -45,7 +45,8 @@ def gain_overrides(cfg: dict[str, Any], selected: list[str], gains: tuple[str, .
     """
     from smric_cli.config import load_controller
 
-    known = {name: load_controller(name).gains for name in selected}
+    plant = (cfg.get("plant") or {}).get("name")
+    known = {name: load_controller(name, plant).gains for name in selected}
     assignments = []
     for item in gains:
         target, sep, rest = item.partition(":")

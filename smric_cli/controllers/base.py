@@ -1,84 +1,100 @@
 """What a controller is to the rest of smric.
 
 A controller is a :class:`ControllerSpec` (registered by name) that builds a :class:`ControlLaw`
-for given gains and options.  A control law is continuous-time maths in three kernels:
+for given gains and options.  A control law is maths in three scalar cores (:class:`LawCore`):
 
-* ``init(m, ref, g, xc)``: internal state at start;
-* ``output(t, m, ref, xc, g, u, diag)``: control ``u`` and diagnostics;
-* ``deriv(t, m, ref, xc, g, dxc)``: internal-state derivative.
+* ``init(m, ref, g) -> xc``: internal state at the first tick;
+* ``output(t, m, ref, xc, g) -> (u, diag)``: control ``u`` and diagnostics;
+* ``deriv(t, m, ref, xc, g) -> dxc``: internal-state rate of continuous-time states; a sampled
+  controller advances them by forward Euler, ``xc + dt dxc``, over the measured period ``dt``;
+* or ``update(t, dt, m, ref, xc, u, g) -> xc_next``: difference equations over the measured
+  period (discrete-time states as real controllers have them: filters discretised exactly,
+  observers of the actuators driven by the input ``u`` the law just gave).  A law with ``update``
+  runs only sampled (a continuous-time simulation has no ``dt``).
 
-``m`` is the plant's measurement vector, ``ref`` is ``(r, r', r'')`` flattened, ``g`` the gain
-vector.  A sampled controller (hardware, ZOH simulation) advances ``xc`` by forward Euler with the
-measured period; a continuous one (``period = 0``) has ``xc`` integrated with the plant.
+``m`` is the sensor's measurement, ``ref`` is ``(r, r', r'')`` flattened, ``g`` the law's
+:attr:`ControlLaw.record`: a ``NamedTuple`` of its gains and typed options, read by name.
 """
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
-import numpy as np
-
-from smric_cli.kernels import TrigSplit
 from smric_cli.errors import ConfigError
+from smric_cli.kernels import TrigSplit
 from smric_cli.validate import number
 
-#: Codes of the switching functions, as stored in a gain vector.
-SWITCHING = {"sgn": 0.0, "sat": 1.0, "tanh": 2.0}
+
+class Switching(enum.IntEnum):
+    """Switching function of the discontinuous term (a typed option, stored by name in configs)."""
+
+    SGN = 0
+    SAT = 1
+    TANH = 2
+
+
+#: Config names of :class:`Switching`.
+SWITCHING = {"sgn": Switching.SGN, "sat": Switching.SAT, "tanh": Switching.TANH}
 
 
 @dataclass(frozen=True)
 class LawCore:
-    """Scalar cores of a law's kernels, for the specialised loops (:mod:`smric_cli.sim.codegen`).
+    """A law's maths as scalar cores, imported by the generated loops (:mod:`smric_cli.sim.codegen`).
 
     ``init(m, ref, g) -> xc``, ``output(t, m, ref, xc, g) -> (u, diag)`` and
-    ``deriv(t, m, ref, xc, g) -> dxc`` over tuples of floats (``g`` is the gain array); module-level
-    functions compiled with :func:`smric_cli.kernels.inline`.  ``trig`` optionally splits ``output``'s
-    sines and cosines out, for the vectorised batch (:class:`smric_cli.kernels.TrigSplit`).
+    ``deriv(t, m, ref, xc, g) -> dxc`` or ``update(t, dt, m, ref, xc, u, g) -> xc_next`` over tuples of floats (``g`` is the law's record); module-level
+    functions, compiled with :func:`smric_cli.kernels.inline` or plain Python.  ``trig`` optionally
+    splits ``output``'s sines and cosines out, for the vectorised batch (:class:`smric_cli.kernels.TrigSplit`).
     """
 
     init: Callable[..., tuple[float, ...]]
     output: Callable[..., tuple[tuple[float, ...], tuple[float, ...]]]
-    deriv: Callable[..., tuple[float, ...]]
+    deriv: Callable[..., tuple[float, ...]] | None = None
     trig: "TrigSplit | None" = None
+    update: Callable[..., tuple[float, ...]] | None = None
+
+    def __post_init__(self) -> None:
+        if (self.deriv is None) == (self.update is None):
+            raise ValueError("a LawCore has exactly one of deriv (continuous states) and update (difference equations)")
 
 
 @dataclass(frozen=True)
 class ControlLaw:
-    """A built controller: kernels plus the resolved gain vector.
+    """A built controller: its cores and its resolved gains and options.
 
     Attributes
     ----------
     name
         Registry name.
     gains
-        Resolved gains and option codes, by name, in kernel order.
+        Resolved gains, by name (what a config's ``[controllers.<name>.gains]`` holds).
+    options
+        Resolved options, as config values (``switching = "sat"``, ``surface = "measured"``).
+    record
+        The ``NamedTuple`` the cores read (gains and options by name; options as typed enums).
     states, diagnostics
         Names of the internal states and of the diagnostic outputs.  Diagnostics named
         ``sigma*`` are sliding variables, ``dhat*`` disturbance estimates, ``V`` the Lyapunov
         function ``sigma^T sigma / 2``.
     needs_ydot
-        Whether ``output`` reads measured output derivatives (so the loop must provide them).
+        Whether ``output`` reads measured output derivatives (so an ideal sensor must provide them).
     estimates
         What ``dhat*`` estimates, for plots and reports.
     core
-        Optional scalar cores of the kernels: the fast path of the simulation loops.
+        The scalar cores.
     """
 
     name: str
     gains: dict[str, float]
+    options: dict[str, Any]
+    record: Any
     states: tuple[str, ...]
     diagnostics: tuple[str, ...]
-    init: Callable[..., None]
-    output: Callable[..., None]
-    deriv: Callable[..., None]
+    core: LawCore
     needs_ydot: bool = True
     estimates: str = ""
-    core: LawCore | None = None
-
-    @property
-    def gain_vector(self) -> np.ndarray:
-        return np.array(list(self.gains.values()), dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -127,11 +143,12 @@ class ControllerSpec:
                 raise ConfigError(f"unknown option {key!r} for {self.name}; known: {', '.join(opts) or '(none)'}",
                                   f"{where}.options")
             if key in self.choices:
-                if value not in self.choices[key]:
-                    raise ConfigError(f"{value!r} is not one of {', '.join(self.choices[key])}",
-                                      f"{where}.options.{key}")
+                allowed = self.choices[key]
+                if type(value) is not type(allowed[0]) or value not in allowed:  # noqa: E721 - True is not 1
+                    shown = ", ".join(str(a).lower() if isinstance(a, bool) else repr(a) for a in allowed)
+                    raise ConfigError(f"{value!r} is not one of {shown}", f"{where}.options.{key}")
             else:
-                value = number(value, f"{where}.options.{key}", nonneg=True)
+                value = number(value, f"{where}.options.{key}", positive=True)
             opts[key] = value
         assert self.build_law is not None
         return self.build_law(resolved, opts)

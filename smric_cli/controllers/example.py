@@ -12,9 +12,9 @@ reference vector is ``ref = (r1, r2, r1', r2', r1'', r2'')``.
   ``f1``): ``u_eq2 = -cos(x1) f1 - (2 x2 + c3) f2 - c4 x2 + r2'' + c3 r2' + c4 r2``.
 * ``ric-ismc`` (24)-(25): ``ismc`` plus ``u_est = -eta sigma``.
 
-The maths is written once, in the scalar ``*_core`` functions (the fast path of the simulation
-loops); the array kernels of the generic interface unpack, call them, and pack.  The output cores
-are written as ``*_output_given`` (``sin x1`` and ``cos x1`` passed in, for the vectorised batch:
+The maths is written once, in the scalar ``*_core`` functions, which read the law's record
+(:class:`NdobRecord`, :class:`IsmcRecord`) by name.  The output cores are written as
+``*_output_given`` (``sin x1`` and ``cos x1`` passed in, for the vectorised batch:
 :class:`smric_cli.kernels.TrigSplit`) called at ``math.sin``/``math.cos``.
 
 The derivations are checked in ``tests/test_equivalent_control.py`` against finite differences
@@ -23,28 +23,68 @@ of the plant, not against these formulas.
 
 from __future__ import annotations
 
+import enum
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
-import numpy as np
-
-from smric_cli.kernels import TrigSplit
-from smric_cli.kernels import CTRL_DERIV, CTRL_INIT, CTRL_OUTPUT, inline, kernel
 from smric_cli.controllers.base import SWITCHING, ControllerSpec, ControlLaw, LawCore
 from smric_cli.controllers.switching import switch
+from smric_cli.kernels import TrigSplit, inline
 
 Vec = tuple[float, ...]
 
+
+class Surface(enum.IntEnum):
+    """Which error derivative the I-SMC surface (20) uses (a typed option)."""
+
+    MEASURED = 0  #: the measured e' (20), as the paper's ismc / ric-ismc
+    NOMINAL = 1   #: the nominal L_f h - r' (the benchmark workload)
+
+
+SURFACES = {"measured": Surface.MEASURED, "nominal": Surface.NOMINAL}
+
+
+class NdobRecord(NamedTuple):
+    """What the NDOB laws' cores read. States: zw1 zw2 (observer), int_e1 int_e2 (unused by ndobc)."""
+
+    c11: float
+    c10: float
+    c21: float
+    c20: float
+    l: float  # noqa: E741 - the paper's NDOB gain
+    beta1: float
+    beta2: float
+    switching: int  #: a :class:`~smric_cli.controllers.base.Switching`
+    phi: float
+    smc: bool  #: False: ndobc (12); True: ndob-ismc (18)
+
+
+class IsmcRecord(NamedTuple):
+    """What the I-SMC laws' cores read. States: int_e1 int_e2."""
+
+    c1: float
+    c2: float
+    c3: float
+    c4: float
+    beta1: float
+    beta2: float
+    eta11: float
+    eta12: float
+    eta21: float
+    eta22: float
+    switching: int  #: a :class:`~smric_cli.controllers.base.Switching`
+    phi: float
+    surface: int  #: a :class:`Surface`
+
 # ----------------------------------------------------------------------------------------------
-# NDOB-based laws.  Gain vector: c11 c10 c21 c20 l beta1 beta2 switching phi smc (1: ndob-ismc).
-# States: zw1 zw2 (observer), s1 s2 (integrals of e; unused by ndobc).
+# NDOB-based laws
 # ----------------------------------------------------------------------------------------------
 
 
 @inline
-def ndob_init_core(m: Vec, ref: Vec, g: np.ndarray) -> Vec:
+def ndob_init_core(m: Vec, ref: Vec, g: NdobRecord) -> Vec:
     # z(0) = -lambda(x(0)) so that w_hat(0) = 0.
-    return (-g[4] * m[0], -g[4] * m[1], 0.0, 0.0)
+    return (-g.l * m[0], -g.l * m[1], 0.0, 0.0)
 
 
 #: What the output cores take of ``output_trig_args``: the sine and the cosine of ``x1``.
@@ -52,33 +92,33 @@ OUTPUT_TRIG_FUNCS = ("sin", "cos")
 
 
 @inline
-def output_trig_args(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tuple[float, float]:
+def output_trig_args(t: float, m: Vec, ref: Vec, xc: Vec, g: Any) -> tuple[float, float]:
     """The angles of ``sin x1`` and ``cos x1`` in the nominal model (every law here needs both)."""
     return (m[0], m[0])
 
 
 @inline
-def output_trig(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tuple[float, float]:
+def output_trig(t: float, m: Vec, ref: Vec, xc: Vec, g: Any) -> tuple[float, float]:
     """``(sin x1, cos x1)`` from libm: what the output cores pass their ``*_output_given``."""
     a = output_trig_args(t, m, ref, xc, g)
     return (math.sin(a[0]), math.cos(a[1]))
 
 
 @inline
-def ndob_output_given(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray, trig: tuple[float, float]) -> tuple[Vec, Vec]:
+def ndob_output_given(t: float, m: Vec, ref: Vec, xc: Vec, g: NdobRecord, trig: tuple[float, float]) -> tuple[Vec, Vec]:
     """``ndob_output_core`` with ``trig = (sin x1, cos x1)``."""
     x1 = m[0]
     x2 = m[1]
     x4 = m[3]
-    c11 = g[0]
-    c10 = g[1]
-    c21 = g[2]
-    c20 = g[3]
+    c11 = g.c11
+    c10 = g.c10
+    c21 = g.c21
+    c20 = g.c20
     f1 = -x1 + x1 * x2 + m[2]
     f2 = trig[0] + x2 * x2 + x4
     cx1 = trig[1]
-    w1 = xc[0] + g[4] * x1  # w_hat = z + lambda(x)
-    w2 = xc[1] + g[4] * x2
+    w1 = xc[0] + g.l * x1  # w_hat = z + lambda(x)
+    w2 = xc[1] + g.l * x2
     e1 = x1 - ref[0]
     e2 = x2 - ref[1]
     b1 = (x2 - 1.0) * f1 + x1 * f2 + x4  # (14)
@@ -89,56 +129,55 @@ def ndob_output_given(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray, trig: 
     gw2 = -cx1 * w1 - (c21 + 2.0 * x2) * w2
     u1 = -b1 + v1 + gw1
     u2 = -b2 + v2 + gw2
-    if g[9] == 0.0:  # ndobc: no surface
+    if not g.smc:  # ndobc: no surface
         return (u1, u2), (math.nan, math.nan, w1, w2, math.nan)
     # ndob-ismc: sigma of (17), nominal e' plus w_hat, and the switching term (19)
     s1 = (f1 - ref[2]) + c11 * e1 + c10 * xc[2] + w1
     s2 = (f2 - ref[3]) + c21 * e2 + c20 * xc[3] + w2
-    u1 -= g[5] * switch(s1, g[7], g[8])
-    u2 -= g[6] * switch(s2, g[7], g[8])
+    u1 -= g.beta1 * switch(s1, g.switching, g.phi)
+    u2 -= g.beta2 * switch(s2, g.switching, g.phi)
     return (u1, u2), (s1, s2, w1, w2, 0.5 * (s1 * s1 + s2 * s2))
 
 
 @inline
-def ndob_output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tuple[Vec, Vec]:
+def ndob_output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: NdobRecord) -> tuple[Vec, Vec]:
     return ndob_output_given(t, m, ref, xc, g, output_trig(t, m, ref, xc, g))
 
 
 @inline
-def ndob_deriv_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> Vec:
+def ndob_deriv_core(t: float, m: Vec, ref: Vec, xc: Vec, g: NdobRecord) -> Vec:
     x1 = m[0]
     x2 = m[1]
     f1 = -x1 + x1 * x2 + m[2]
     f2 = math.sin(x1) + x2 * x2 + m[3]
-    lg = g[4]
+    lg = g.l
     # (11): z' = -l [p (lambda + z) + f + g u]; g u has no x1, x2 component.
     return (-lg * (lg * x1 + xc[0] + f1), -lg * (lg * x2 + xc[1] + f2), x1 - ref[0], x2 - ref[1])
 
 
 # ----------------------------------------------------------------------------------------------
-# I-SMC based laws.  Gain vector: c1 c2 c3 c4 beta1 beta2 eta11 eta12 eta21 eta22 switching phi
-# surface (0: measured e', 1: nominal e').  States: s1 s2 (integrals of e).
+# I-SMC based laws
 # ----------------------------------------------------------------------------------------------
 
 
 @inline
-def ismc_init_core(m: Vec, ref: Vec, g: np.ndarray) -> Vec:
+def ismc_init_core(m: Vec, ref: Vec, g: IsmcRecord) -> Vec:
     return (0.0, 0.0)
 
 
 @inline
-def ismc_output_given(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray, trig: tuple[float, float]) -> tuple[Vec, Vec]:
+def ismc_output_given(t: float, m: Vec, ref: Vec, xc: Vec, g: IsmcRecord, trig: tuple[float, float]) -> tuple[Vec, Vec]:
     """``ismc_output_core`` with ``trig = (sin x1, cos x1)``."""
     x1 = m[0]
     x2 = m[1]
     x4 = m[3]
-    c1 = g[0]
-    c2 = g[1]
-    c3 = g[2]
-    c4 = g[3]
+    c1 = g.c1
+    c2 = g.c2
+    c3 = g.c3
+    c4 = g.c4
     f1 = -x1 + x1 * x2 + m[2]
     f2 = trig[0] + x2 * x2 + x4
-    if g[12] == 0.0:  # measured error derivative (20)
+    if g.surface == 0:  # Surface.MEASURED: the measured error derivative (20)
         ed1 = m[4] - ref[2]
         ed2 = m[5] - ref[3]
     else:  # nominal error derivative (the benchmark workload)
@@ -149,86 +188,21 @@ def ismc_output_given(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray, trig: 
     # (22), row 2 as derived (c3 on f2); the trailing reference terms are zero for r = 0.
     ueq1 = (1.0 - x2 - c1) * f1 - x1 * f2 - x4 - c2 * x1 + (ref[4] + c1 * ref[2] + c2 * ref[0])
     ueq2 = -trig[1] * f1 - (2.0 * x2 + c3) * f2 - c4 * x2 + (ref[5] + c3 * ref[3] + c4 * ref[1])
-    est1 = -(g[6] * s1 + g[7] * s2)  # (25); zero for ismc
-    est2 = -(g[8] * s1 + g[9] * s2)
-    u1 = ueq1 - g[4] * switch(s1, g[10], g[11]) + est1
-    u2 = ueq2 - g[5] * switch(s2, g[10], g[11]) + est2
+    est1 = -(g.eta11 * s1 + g.eta12 * s2)  # (25); zero for ismc
+    est2 = -(g.eta21 * s1 + g.eta22 * s2)
+    u1 = ueq1 - g.beta1 * switch(s1, g.switching, g.phi) + est1
+    u2 = ueq2 - g.beta2 * switch(s2, g.switching, g.phi) + est2
     return (u1, u2), (s1, s2, est1, est2, 0.5 * (s1 * s1 + s2 * s2))
 
 
 @inline
-def ismc_output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> tuple[Vec, Vec]:
+def ismc_output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: IsmcRecord) -> tuple[Vec, Vec]:
     return ismc_output_given(t, m, ref, xc, g, output_trig(t, m, ref, xc, g))
 
 
 @inline
-def ismc_deriv_core(t: float, m: Vec, ref: Vec, xc: Vec, g: np.ndarray) -> Vec:
+def ismc_deriv_core(t: float, m: Vec, ref: Vec, xc: Vec, g: IsmcRecord) -> Vec:
     return (m[0] - ref[0], m[1] - ref[1])
-
-
-# Array kernels (the generic interface of smric_cli.kernels): unpack, call the core, pack.
-
-
-@inline
-def _m(m: np.ndarray) -> Vec:
-    return (m[0], m[1], m[2], m[3], m[4], m[5])
-
-
-@inline
-def _r(ref: np.ndarray) -> Vec:
-    return (ref[0], ref[1], ref[2], ref[3], ref[4], ref[5])
-
-
-@inline
-def _pack(u: np.ndarray, diag: np.ndarray, uu: Vec, dd: Vec) -> None:
-    u[0] = uu[0]
-    u[1] = uu[1]
-    for i in range(5):
-        diag[i] = dd[i]
-
-
-@kernel(CTRL_INIT)
-def _ndob_init(m: np.ndarray, ref: np.ndarray, g: np.ndarray, xc: np.ndarray) -> None:
-    v = ndob_init_core(_m(m), _r(ref), g)
-    for i in range(4):
-        xc[i] = v[i]
-
-
-@kernel(CTRL_OUTPUT)
-def _ndob_output(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
-                 u: np.ndarray, diag: np.ndarray) -> None:
-    uu, dd = ndob_output_core(t, _m(m), _r(ref), (xc[0], xc[1], xc[2], xc[3]), g)
-    _pack(u, diag, uu, dd)
-
-
-@kernel(CTRL_DERIV)
-def _ndob_deriv(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
-                dxc: np.ndarray) -> None:
-    v = ndob_deriv_core(t, _m(m), _r(ref), (xc[0], xc[1], xc[2], xc[3]), g)
-    for i in range(4):
-        dxc[i] = v[i]
-
-
-@kernel(CTRL_INIT)
-def _ismc_init(m: np.ndarray, ref: np.ndarray, g: np.ndarray, xc: np.ndarray) -> None:
-    v = ismc_init_core(_m(m), _r(ref), g)
-    xc[0] = v[0]
-    xc[1] = v[1]
-
-
-@kernel(CTRL_OUTPUT)
-def _ismc_output(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
-                 u: np.ndarray, diag: np.ndarray) -> None:
-    uu, dd = ismc_output_core(t, _m(m), _r(ref), (xc[0], xc[1]), g)
-    _pack(u, diag, uu, dd)
-
-
-@kernel(CTRL_DERIV)
-def _ismc_deriv(t: float, m: np.ndarray, ref: np.ndarray, xc: np.ndarray, g: np.ndarray,
-                dxc: np.ndarray) -> None:
-    v = ismc_deriv_core(t, _m(m), _r(ref), (xc[0], xc[1]), g)
-    dxc[0] = v[0]
-    dxc[1] = v[1]
 
 
 _NDOB_CORE = LawCore(init=ndob_init_core, output=ndob_output_core, deriv=ndob_deriv_core,
@@ -239,35 +213,36 @@ _ISMC_CORE = LawCore(init=ismc_init_core, output=ismc_output_core, deriv=ismc_de
 
 def _build_ndob(name: str, switching: bool) -> Any:
     def build(gains: dict[str, float], options: dict[str, Any]) -> ControlLaw:
-        g = {k: gains[k] for k in ("c11", "c10", "c21", "c20", "l")}
-        g["beta1"] = gains.get("beta1", 0.0) if switching else 0.0
-        g["beta2"] = gains.get("beta2", 0.0) if switching else 0.0
-        g["switching"] = SWITCHING[options.get("switching", "sgn")]
-        g["phi"] = float(options.get("phi", 1.0))
-        g["smc"] = 1.0 if switching else 0.0
+        keys = ("c11", "c10", "c21", "c20", "l") + (("beta1", "beta2") if switching else ())
+        opts = {"switching": options.get("switching", "sgn"), "phi": float(options.get("phi", 1.0))} \
+            if switching else {}
+        record = NdobRecord(**{k: gains[k] for k in ("c11", "c10", "c21", "c20", "l")},
+                            beta1=gains.get("beta1", 0.0) if switching else 0.0,
+                            beta2=gains.get("beta2", 0.0) if switching else 0.0,
+                            switching=int(SWITCHING[opts.get("switching", "sgn")]), phi=opts.get("phi", 1.0),
+                            smc=switching)
         return ControlLaw(
-            name=name, gains=g, states=("zw1", "zw2", "int_e1", "int_e2"),
-            diagnostics=("sigma1", "sigma2", "dhat1", "dhat2", "V"),
-            init=_ndob_init, output=_ndob_output, deriv=_ndob_deriv, needs_ydot=False,
-            estimates="w (NDOB estimate of the mismatched disturbance)", core=_NDOB_CORE)
+            name=name, gains={k: gains[k] for k in keys}, options=opts, record=record,
+            states=("zw1", "zw2", "int_e1", "int_e2"),
+            diagnostics=("sigma1", "sigma2", "dhat1", "dhat2", "V"), core=_NDOB_CORE, needs_ydot=False,
+            estimates="w (NDOB estimate of the mismatched disturbance)")
     return build
 
 
 def _build_ismc(name: str, ric: bool) -> Any:
     def build(gains: dict[str, float], options: dict[str, Any]) -> ControlLaw:
-        g = {k: gains[k] for k in ("c1", "c2", "c3", "c4", "beta1", "beta2")}
-        for k in ("eta11", "eta12", "eta21", "eta22"):
-            g[k] = gains[k] if ric else 0.0
-        g["switching"] = SWITCHING[options.get("switching", "sgn")]
-        g["phi"] = float(options.get("phi", 1.0))
-        g["surface"] = 0.0 if options.get("surface", "measured") == "measured" else 1.0
+        keys = ("c1", "c2", "c3", "c4", "beta1", "beta2") + (("eta11", "eta12", "eta21", "eta22") if ric else ())
+        opts = {"switching": options.get("switching", "sgn"), "phi": float(options.get("phi", 1.0)),
+                "surface": options.get("surface", "measured")}
+        record = IsmcRecord(**{k: gains[k] for k in ("c1", "c2", "c3", "c4", "beta1", "beta2")},
+                            **{k: gains[k] if ric else 0.0 for k in ("eta11", "eta12", "eta21", "eta22")},
+                            switching=int(SWITCHING[opts["switching"]]), phi=opts["phi"],
+                            surface=int(SURFACES[opts["surface"]]))
         return ControlLaw(
-            name=name, gains=g, states=("int_e1", "int_e2"),
-            diagnostics=("sigma1", "sigma2", "dhat1", "dhat2", "V"),
-            init=_ismc_init, output=_ismc_output, deriv=_ismc_deriv,
-            needs_ydot=g["surface"] == 0.0,
-            estimates="u_est = -eta sigma (RIC compensation of the lumped matched disturbance)" if ric else "",
-            core=_ISMC_CORE)
+            name=name, gains={k: gains[k] for k in keys}, options=opts, record=record,
+            states=("int_e1", "int_e2"), diagnostics=("sigma1", "sigma2", "dhat1", "dhat2", "V"),
+            core=_ISMC_CORE, needs_ydot=opts["surface"] == "measured",
+            estimates="u_est = -eta sigma (RIC compensation of the lumped matched disturbance)" if ric else "")
     return build
 
 
@@ -289,7 +264,7 @@ ISMC = ControllerSpec(
     name="ismc", description="baseline integral SMC (20)-(23), no observer", plants=_EX,
     gains={"c1": 5.0, "c2": 4.0, "c3": 7.0, "c4": 6.0, "beta1": 2.0, "beta2": 2.0},
     options={**_SW, "surface": "measured"},
-    choices={**_SW_CHOICES, "surface": ("measured", "nominal")},
+    choices={**_SW_CHOICES, "surface": tuple(SURFACES)},
     build_law=_build_ismc("ismc", ric=False))
 
 RIC_ISMC = ControllerSpec(
@@ -297,5 +272,5 @@ RIC_ISMC = ControllerSpec(
     gains={"c1": 5.0, "c2": 4.0, "c3": 7.0, "c4": 6.0, "beta1": 2.0, "beta2": 2.0,
            "eta11": 50.0, "eta12": 0.0, "eta21": 0.0, "eta22": 50.0},
     options={**_SW, "surface": "measured"},
-    choices={**_SW_CHOICES, "surface": ("measured", "nominal")},
+    choices={**_SW_CHOICES, "surface": tuple(SURFACES)},
     build_law=_build_ismc("ric-ismc", ric=True))

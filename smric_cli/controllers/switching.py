@@ -14,11 +14,12 @@ def sgn(s: float) -> float:
 
 
 @inline
-def switch(s: float, kind: float, phi: float) -> float:
-    """``sgn(s)`` (kind 0), ``sat(s/phi)`` (kind 1) or ``tanh(s/phi)`` (kind 2)."""
-    if kind == 0.0:
+def switch(s: float, kind: int, phi: float) -> float:
+    """``sgn(s)`` (:class:`~smric_cli.controllers.base.Switching` ``SGN``), ``sat(s/phi)`` (``SAT``) or
+    ``tanh(s/phi)`` (``TANH``); ``phi > 0`` (checked where options are read)."""
+    if kind == 0:
         return 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
-    if kind == 1.0:
+    if kind == 1:
         v = s / phi
         return 1.0 if v > 1.0 else (-1.0 if v < -1.0 else v)
     return math.tanh(s / phi)

@@ -17,7 +17,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from smric_cli.errors import ConfigError
 
 if TYPE_CHECKING:  # pragma: no cover
     from plants.base import Plant
@@ -49,14 +48,11 @@ class Controller:
                  substeps: int = 1) -> None:
         from smric_cli.sim import codegen
 
-        if not codegen.available(plant, law):
-            raise ConfigError(f"{plant.name}/{law.name} have no compiled scalar cores: a real-time tick needs them",
-                              "controller")
-        self._mod = codegen.loops_for(plant, law, sensor)
+        self._mod = codegen.loops_for(plant, law, sensor)  # plain-Python cores run as Python
         self._step = self._mod.step
         self.plant, self.law, self.sensor = plant, law, sensor
         self.nominal_dt = (period / substeps) * substeps
-        self._g = law.gain_vector
+        self._g = law.record
         self._sp = sensor.params
         self._lo = np.array(plant.u_min, dtype=np.float64)
         self._hi = np.array(plant.u_max, dtype=np.float64)

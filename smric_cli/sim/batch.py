@@ -12,15 +12,10 @@ every tick the loop accumulates, per output ``e = y - r``:
 plus the number of ticks computed (``rows``; fewer than ``n_rows`` when the run went non-finite,
 counted as :func:`simulate` counts its kept rows) and the final plant and controller states.
 
-With numba-compiled kernels the plants are spread over threads with ``prange``; the kernels are
-passed as first-class functions (as in :mod:`smric_cli.sim.loops`), which keeps numba's on-disk
-cache valid across processes.  Plain-Python kernels (third-party plants or controllers that numba
-cannot compile) run on the same loop source as Python.  Every plant is independent, so results do
-not depend on the chunking or on the thread count.
-
-Plants and laws with scalar cores (all built-ins) run the generated specialised loop of
-:mod:`smric_cli.sim.codegen` instead, with the cores inlined, several times faster;
-``simulate_batch`` picks it automatically.  It gives the same numbers to the last bit, except that
+The batch is the ``batch`` function of the generated loop module (:mod:`smric_cli.sim.codegen`):
+blocks of plants side by side, spread over threads with ``prange`` when compiled; plain-Python
+cores run the same source as Python.  Every plant is independent, so results do not depend on the
+chunking or on the thread count.  It gives the sampled loop's numbers to the last bit, except that
 by default (``vector_math="auto"``) a plant or a law that declares its sines and cosines
 (:class:`~smric_cli.kernels.TrigSplit`) has them from libmvec, a few ulp from libm's
 (:mod:`smric_cli.sim.vecmath`); ``vector_math=False`` keeps libm's, and the bits.
@@ -28,20 +23,18 @@ by default (``vector_math="auto"``) a plant or a law that declares its sines and
 
 from __future__ import annotations
 
-import functools
 import math
-import types
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
 from plants.base import Plant
-from smric_cli.kernels import CTRL_DERIV, CTRL_INIT, CTRL_OUTPUT, HAVE_NUMBA, MEASURE, RHS, inline
+from smric_cli.kernels import HAVE_NUMBA
 from smric_cli.controllers.base import ControlLaw
 from smric_cli.errors import ConfigError
 from smric_cli.sensors import SensorModel, build_sensor
-from smric_cli.sim import codegen, loops
+from smric_cli.sim import codegen
 
 if TYPE_CHECKING:  # pragma: no cover
     import pyarrow as pa
@@ -50,87 +43,6 @@ if TYPE_CHECKING:  # pragma: no cover
 
 if HAVE_NUMBA:
     import numba
-    from numba import prange
-    from numba import types as nt
-
-    _a = nt.float64[::1]
-    _m = nt.float64[:, ::1]
-    _fn = nt.FunctionType
-    _BATCH_SIG = nt.void(_fn(RHS), _fn(MEASURE), _fn(CTRL_INIT), _fn(CTRL_OUTPUT), _fn(CTRL_DERIV),
-                         _a, _m, _a, nt.int64, nt.int64, nt.int64, _m, _m, nt.int64, nt.float64,
-                         nt.float64, nt.boolean, _a, _a, nt.int64[::1], nt.float64, nt.float64,
-                         _m, _m, _m, _m, _m, nt.int64[::1], _m, _m)
-else:  # pragma: no cover - numba absent or SMRIC_NO_JIT=1
-    prange = range
-
-
-def _metrics_py(X, rtab, done, out_idx, period, onset, resid_from, iae, ise, emax, eres, efin):  # type: ignore[no-untyped-def]
-    """Metrics of the first ``done`` logged rows (the definitions of the module docstring)."""
-    n_rows = rtab.shape[0]
-    for i in range(out_idx.size):
-        iae[i] = 0.0
-        ise[i] = 0.0
-        emax[i] = 0.0
-        eres[i] = 0.0
-        efin[i] = math.nan
-        for k in range(done):
-            e = abs(X[k, out_idx[i]] - rtab[k, i])
-            efin[i] = e
-            t_log = k * period
-            if t_log >= onset:
-                if k < n_rows - 1:
-                    iae[i] += e * period
-                    ise[i] += e * e * period
-                if e > emax[i]:
-                    emax[i] = e
-            if t_log >= resid_from and e > eres[i]:
-                eres[i] = e
-
-
-_metrics = inline(_metrics_py)
-
-
-def _batch(rhs, measure, c_init, c_out, c_deriv, x0, P, g, n_xc, n_diag, n_meas, wtab, rtab,
-           substeps, h, period, needs_ydot, u_lo, u_hi, out_idx, onset, resid_from,
-           IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF):  # type: ignore[no-untyped-def]
-    """All plants of ``P`` (one row each) through the generic sampled loop; plants are independent,
-    so ``prange`` is safe.  Each plant logs into scratch arrays of its own, then reduces them."""
-    n_rows = rtab.shape[0]
-    nx = x0.size
-    nu = u_lo.size
-    for b in prange(P.shape[0]):
-        X = np.zeros((n_rows, nx))
-        XC = np.zeros((n_rows, n_xc))
-        M = np.zeros((n_rows, n_meas))
-        UC = np.zeros((n_rows, nu))
-        U = np.zeros((n_rows, nu))
-        D = np.zeros((n_rows, n_diag))
-        p = P[b].copy()  # private: a shared row view's refcount would be contended across threads
-        done = _sampled(rhs, measure, c_init, c_out, c_deriv, x0, p, g, n_xc, n_diag, wtab, rtab, substeps,
-                        h, needs_ydot, u_lo, u_hi, X, M, UC, U, D, XC)
-        ROWS[b] = done
-        _metrics(X, rtab, done, out_idx, period, onset, resid_from, IAE[b], ISE[b], EMAX[b], ERES[b], EFIN[b])
-        for i in range(nx):  # a stopped plant has no final state
-            XF[b, i] = X[n_rows - 1, i] if done == n_rows else math.nan
-        for i in range(n_xc):
-            XCF[b, i] = XC[n_rows - 1, i] if done == n_rows else math.nan
-
-
-_sampled: Callable[..., int] | None = None  # bound to loops.sampled_loop just before compiling
-
-
-@functools.cache
-def compiled_batch_loop() -> Callable[..., None]:
-    """The compiled generic batch loop (parallel), built on first use (few runs need it)."""
-    if not HAVE_NUMBA:
-        return batch_loop_py
-    globals()["_sampled"] = loops.sampled_loop  # the global the loop calls, bound before compiling
-    return numba.njit(_BATCH_SIG, cache=True, parallel=True)(_batch)  # type: ignore[no-any-return]
-
-
-# The same loop in plain Python, for any callables (the module's names are numba dispatchers).
-batch_loop_py = types.FunctionType(_batch.__code__, dict(globals(), prange=range, _metrics=_metrics_py,
-                                                         _sampled=loops.sampled_loop_py), "_batch")
 
 
 @dataclass
@@ -294,12 +206,10 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
     chunk
         Plants per call of the loop (default :func:`default_chunk`); results do not depend on it.
     method
-        ``"specialised"`` (generated loop with the scalar cores inlined), ``"generic"`` (kernels
-        through function pointers), ``"python"`` or ``"auto"`` (the fastest available, see
-        :func:`smric_cli.sim.engine.choose_loop`).  All give the same numbers to the last bit
-        (with ``vector_math=False``).
+        ``"compiled"``, ``"python"`` or ``"auto"`` (see :func:`smric_cli.sim.engine.choose_loop`); both
+        give the same numbers to the last bit (with ``vector_math=False``).
     vector_math
-        ``"auto"`` (default): on the specialised loop, take the sines and cosines that plant and
+        ``"auto"`` (default): on the compiled loop, take the sines and cosines that plant and
         law declare (:class:`~smric_cli.kernels.TrigSplit`) from libmvec when :data:`~smric_cli.sim.vecmath.AVAILABLE`;
         ``False``: libm's, the scalar loops' bits; ``True``: libmvec, or a ``ConfigError`` saying why not.
     sensor
@@ -335,18 +245,13 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
 
     which = choose_loop(plant, law, method)
     sensor = build_sensor(plant) if sensor is None else sensor
-    if which != "specialised" and sensor.kind != "ideal":
-        raise ConfigError(f"the {sensor.kind} sensor runs only on the specialised loop (scalar cores, numba)",
-                          "sensor.kind")
-    fast = codegen.loops_for(plant, law, sensor).batch if which == "specialised" else None
+    run = codegen.loops_for(plant, law, sensor, compiled=which == "compiled").batch
     needs_dx = law.needs_ydot if sensor.kind == "ideal" else sensor.needs_dx
     ntab = sensor.noise_table(n_rows)
     vector = _use_vector_math(plant, law, which, vector_math)
     x0 = np.ascontiguousarray(scenario.x0, dtype=np.float64)
-    g = law.gain_vector
     lo = np.array(plant.u_min, dtype=np.float64)
     hi = np.array(plant.u_max, dtype=np.float64)
-    out_idx = np.array(plant.output_index, dtype=np.int64)
     step = chunk if chunk and chunk > 0 else default_chunk(B)
     with np.errstate(all="ignore"):
         for a in range(0, B, step):
@@ -354,22 +259,14 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
             # Row slices of C arrays are C-contiguous views: the loops write the results in place.
             outs = (res["iae"][s], res["ise"][s], res["emax"][s], res["eres"][s], res["efinal"][s],
                     rows[s], XF[s], XCF[s])
-            if fast is not None:
-                fast(x0, P[s], g, sensor.params, wtab, rtab, ntab, scenario.substeps, h, float(scenario.period),
-                     needs_dx, lo, hi, float(onset), float(residual_from), vector, *outs)
-            else:
-                loop = compiled_batch_loop() if which == "generic" else batch_loop_py
-                kernels = loops.kernels_for(plant, law, which)
-                loop(*kernels, x0, P[s], g, nxc,
-                     len(law.diagnostics), len(plant.measurements), wtab, rtab, scenario.substeps, h,
-                     float(scenario.period), law.needs_ydot, lo, hi, out_idx, float(onset),
-                     float(residual_from), *outs)
+            run(x0, P[s], law.record, sensor.params, wtab, rtab, ntab, scenario.substeps, h, float(scenario.period),
+                needs_dx, lo, hi, float(onset), float(residual_from), vector, *outs)
             if progress is not None:
                 progress(s.stop - s.start)
     return BatchResult(params=P, param_names=tuple(plant.params), outputs=tuple(plant.outputs),
                        rows=rows, x_final=XF, xc_final=XCF, states=tuple(plant.states),
                        controller_states=tuple(law.states), n_rows=n_rows, onset=float(onset),
-                       residual_from=float(residual_from), compiled=which != "python",
+                       residual_from=float(residual_from), compiled=which == "compiled",
                        method=which, vector_math=vector, **res)
 
 
@@ -386,9 +283,9 @@ def _use_vector_math(plant: Plant, law: ControlLaw, which: str, wanted: bool | s
 
     if check_vector_math(wanted) is False:
         return False
-    if which != "specialised":
+    if which != "compiled":
         why = f"the {which} loop has no vector path"
-    elif (plant.core is None or plant.core.trig is None) and (law.core is None or law.core.trig is None):
+    elif plant.core.trig is None and law.core.trig is None:
         why = f"neither plant {plant.name!r} nor law {law.name!r} declares a TrigSplit"
     else:
         why = "" if vecmath.AVAILABLE else vecmath.REASON

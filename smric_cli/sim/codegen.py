@@ -37,7 +37,7 @@ from types import ModuleType
 from typing import Any, Callable
 
 from plants.base import Plant, PlantCore
-from smric_cli.kernels import HAVE_NUMBA
+from smric_cli.kernels import HAVE_NUMBA, is_compiled
 from smric_cli.controllers.base import ControlLaw, LawCore
 from smric_cli.sensors.model import SensorModel
 from smric_cli.sim import vecmath
@@ -315,7 +315,7 @@ def SENSE_HOST(k, raw, ss, dt, sp):
 ''' + "\n".join(lines)
 
 
-def render(plant: Plant, law: ControlLaw, sensor: SensorModel, sizes: Sizes) -> str:
+def render(plant: Plant, law: ControlLaw, sensor: SensorModel, sizes: Sizes, compiled: bool = True) -> str:
     """Source of the specialised module for ``plant`` under ``law`` measured by ``sensor``.
 
     The module's building blocks, each written once: ``SENSE_DEV``/``SENSE_HOST`` (the sensor's two
@@ -325,24 +325,38 @@ def render(plant: Plant, law: ControlLaw, sensor: SensorModel, sizes: Sizes) -> 
     ``step`` (one tick from Python, for the real-time loop), ``advance`` and ``device`` (the plant
     and sensor side of the ``sim`` transport and the emulators) are made of them; ``block``/``batch``
     (Monte Carlo) run ``LAW_STEP``'s law half with the block's sines taken at once.
+
+    ``compiled=False`` renders the same module for plain Python (cores that numba cannot compile, or
+    ``SMRIC_NO_JIT=1``): every core is then wrapped so that a math domain or overflow error gives
+    NaNs, and the run stops at the same tick as a compiled one would.
     """
     pc, lc = plant.core, law.core
     assert pc is not None and lc is not None
     s = sizes
     imports = []
-    named = [("RHS", pc.rhs), ("MEASURE", pc.measure), ("C_INIT", lc.init), ("C_OUT", lc.output),
-             ("C_DERIV", lc.deriv)]
+    named = [("RHS", pc.rhs), ("MEASURE", pc.measure), ("C_INIT", lc.init), ("C_OUT", lc.output)]
+    named.append(("C_DERIV", lc.deriv) if lc.deriv is not None else ("C_UPDATE", lc.update))
     if pc.constrain is not None:
         named.append(("CONSTRAIN", pc.constrain))
-    for alias, fn in named:
-        module, name = _target(fn)
-        imports.append(f"from {module} import {name} as {alias}")
     splits = [("TRIG_ARGS", "RHS_GIVEN", pc.trig), ("LAW_TRIG_ARGS", "C_OUT_GIVEN", lc.trig)]
     for args_alias, given_alias, split in splits:
         if split is not None:
-            for alias, fn in ((args_alias, split.args), (given_alias, split.given)):
-                module, name = _target(fn)
-                imports.append(f"from {module} import {name} as {alias}")
+            named += [(args_alias, split.args), (given_alias, split.given)]
+    # What each core returns, as NaNs: the Python module's stand-in when a core's math raises.
+    nan = lambda n: _tup("math.nan", n)  # noqa: E731
+    nans = {"RHS": nan(s.nx), "RHS_GIVEN": nan(s.nx), "CONSTRAIN": nan(s.nx), "MEASURE": nan(len(plant.measurements)),
+            "C_INIT": nan(s.nxc), "C_DERIV": nan(s.nxc), "C_UPDATE": nan(s.nxc), "C_OUT": f"({nan(s.nu)}, {nan(s.nd)})",
+            "C_OUT_GIVEN": f"({nan(s.nu)}, {nan(s.nd)})", "TRIG_ARGS": "None", "LAW_TRIG_ARGS": "None"}
+    for alias, fn in named:
+        module, name = _target(fn)
+        if compiled:
+            imports.append(f"from {module} import {name} as {alias}")
+        else:
+            imports.append(f"from {module} import {name} as _{alias}")
+            imports.append(f"{alias} = nan_on_math_error(getattr(_{alias}, 'py_func', _{alias}), {nans[alias]})")
+    if not compiled:
+        imports.append("from smric_cli.sim.pyguard import nan_on_math_error  # noqa: E402")
+        imports.insert(0, imports.pop())
     zx = _tup("0.0", s.nx)
     zu = _tup("0.0", s.nu)
     zxc = _tup("0.0", s.nxc)
@@ -386,6 +400,11 @@ def render(plant: Plant, law: ControlLaw, sensor: SensorModel, sizes: Sizes) -> 
             f"        {name}c = C_DERIV({t}, m, ref, sxc, g)",
         ])
 
+    if lc.deriv is not None:  # continuous-time states: forward Euler over the measured period
+        update = f"    dxc = C_DERIV(t, m, ref, xc, g)\n    xc_next = {_tup('xc[{i}] + dt * dxc[{i}]', s.nxc)}"
+    else:  # difference equations, driven by the input the plant gets
+        update = "    xc_next = C_UPDATE(t, dt, m, ref, xc, u, g)"
+
     def law_step(name: str, out_call: str, extra: str) -> str:
         return f'''@_inline
 def {name}(k, t, dt, m, ref, xc, g, u_lo, u_hi{extra}):
@@ -394,8 +413,8 @@ def {name}(k, t, dt, m, ref, xc, g, u_lo, u_hi{extra}):
         xc = C_INIT(m, ref, g)
     ucmd, diag = {out_call}
     u = {clip}
-    dxc = C_DERIV(t, m, ref, xc, g)
-    return xc, ucmd, u, diag, {_tup("xc[{i}] + dt * dxc[{i}]", s.nxc)}'''
+{update}
+    return xc, ucmd, u, diag, xc_next'''
 
     k1x, k1c = zaxpy("h2", "k1")
     k2x, k2c = zaxpy("h2", "k2")
@@ -409,12 +428,41 @@ def {name}(k, t, dt, m, ref, xc, g, u_lo, u_hi{extra}):
     step_out = "\n".join(log("out", v, n, int(o), "    ", "") for v, n, o in
                          zip(("m", "xc", "ss", "ucmd", "u", "diag"), (s.nm, s.nxc, s.nss, s.nu, s.nu, s.nd), offs))
     nz_k = _tup("ntab[k, {i}]", s.nraw)
+    cont_src = f'''@_jit
+def continuous(x0, p, g, wtab, rtab, n_steps, h, needs_ydot, z_out):
+    """Controller states integrated with the plant, u recomputed at every RK4 stage (the benchmark form;
+    the ideal sensor only)."""
+    x = {x0}
+    u = {zu}
+    dx = RHS(0.0, x, u, {row_w('0')}, p)
+    m = MEASURE(0.0, x, dx, p)
+    xc = C_INIT(m, {ref_row('0')}, g)
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    done = n_steps
+    for j in range(n_steps):
+        t = j * h
+{stage("k1", "t", "x", "xc", "3 * j")}
+{stage("k2", "t + h2", k1x, k1c, "3 * j + 1")}
+{stage("k3", "t + h2", k2x, k2c, "3 * j + 1")}
+{stage("k4", "t + h", k3x, k3c, "3 * j + 2")}
+        x = {zrk_x}
+        xc = {zrk_c}
+        if not ({fin("x", s.nx)} and {fin("xc", s.nxc)}):
+            done = j + 1
+            break
+    for i in range({s.nx}):
+        z_out[i] = x[i]
+    for i in range({s.nxc}):
+        z_out[{s.nx} + i] = xc[i]
+    return done
+''' if lc.deriv is not None else ""
     return f'''"""Generated by smric_cli.sim.codegen (version {VERSION}) for {plant.name} under {law.name},
 sensor {sensor.signature}; do not edit."""
 import math
 
 import numpy as np
-{"import numba" if HAVE_NUMBA else ""}
+{"import numba" if compiled else ""}
 
 {chr(10).join(imports)}
 from smric_cli.sensors.cores import count, decode, tustin_derivative
@@ -423,10 +471,10 @@ from smric_cli.sim.vecmath import vsin, vcos
 LANES = {LANES}
 VECMATH_WIDTH = {vecmath.WIDTH}  # the compiled vsin/vcos differ with it: part of this file's name (cache key)
 
-{"_jit = numba.njit(cache=True)" if HAVE_NUMBA else "_jit = lambda f: f"}
-{"_pjit = numba.njit(cache=True, parallel=True)" if HAVE_NUMBA else "_pjit = lambda f: f"}
-{"_inline = numba.njit(cache=True, inline='always')" if HAVE_NUMBA else "_inline = lambda f: f"}
-{"prange = numba.prange" if HAVE_NUMBA else "prange = range"}
+{"_jit = numba.njit(cache=True)" if compiled else "_jit = lambda f: f"}
+{"_pjit = numba.njit(cache=True, parallel=True)" if compiled else "_pjit = lambda f: f"}
+{"_inline = numba.njit(cache=True, inline='always')" if compiled else "_inline = lambda f: f"}
+{"prange = numba.prange" if compiled else "prange = range"}
 
 
 {_sensor_src(plant, sensor, s)}
@@ -536,34 +584,7 @@ def device(t, x_a, u_a, p, w_a, nz_a, sp, needs_dx, raw_out):
 {log("raw_out", "raw", s.nraw, 0, "    ", "")}
 
 
-@_jit
-def continuous(x0, p, g, wtab, rtab, n_steps, h, needs_ydot, z_out):
-    """Controller states integrated with the plant, u recomputed at every RK4 stage (the benchmark form;
-    the ideal sensor only)."""
-    x = {x0}
-    u = {zu}
-    dx = RHS(0.0, x, u, {row_w('0')}, p)
-    m = MEASURE(0.0, x, dx, p)
-    xc = C_INIT(m, {ref_row('0')}, g)
-    h2 = 0.5 * h
-    h6 = h / 6.0
-    done = n_steps
-    for j in range(n_steps):
-        t = j * h
-{stage("k1", "t", "x", "xc", "3 * j")}
-{stage("k2", "t + h2", k1x, k1c, "3 * j + 1")}
-{stage("k3", "t + h2", k2x, k2c, "3 * j + 1")}
-{stage("k4", "t + h", k3x, k3c, "3 * j + 2")}
-        x = {zrk_x}
-        xc = {zrk_c}
-        if not ({fin("x", s.nx)} and {fin("xc", s.nxc)}):
-            done = j + 1
-            break
-    for i in range({s.nx}):
-        z_out[i] = x[i]
-    for i in range({s.nxc}):
-        z_out[{s.nx} + i] = xc[i]
-    return done
+{cont_src}
 
 
 {block_src}
@@ -662,32 +683,41 @@ def sizes_of(plant: Plant, law: ControlLaw, sensor: SensorModel) -> Sizes:
                  nss=len(sensor.states), delay=sensor.delay)
 
 
-def available(plant: Plant, law: ControlLaw) -> bool:
-    """True when both sides provide scalar cores and numba is there to compile them."""
-    return HAVE_NUMBA and isinstance(plant.core, PlantCore) and isinstance(law.core, LawCore)
-
-
-def loops_for(plant: Plant, law: ControlLaw, sensor: SensorModel | None = None) -> ModuleType:
-    """The generated module for ``plant`` under ``law`` measured by ``sensor`` (default: the ideal one).
-
-    Written once into :func:`cache_dir`, then imported from there.  The key covers the rendered
-    source, the cores' own modules (third-party ones included) and :func:`package_stamp`.
-    """
-    if sensor is None:
-        from smric_cli.sensors import build_sensor
-
-        sensor = build_sensor(plant, {})
-    if len(sensor.measurements) != len(plant.measurements) and sensor.kind == "ideal":
-        raise ValueError("the ideal sensor measures what the plant's measure core gives")
-    sizes = sizes_of(plant, law, sensor)
-    assert plant.core is not None and law.core is not None
-    cores = [plant.core.rhs, plant.core.measure, law.core.init, law.core.output, law.core.deriv, vecmath.vsin]
+def _cores(plant: Plant, law: ControlLaw) -> list[Callable[..., Any]]:
+    cores = [plant.core.rhs, plant.core.measure, law.core.init, law.core.output,
+             law.core.deriv if law.core.deriv is not None else law.core.update]
     if plant.core.constrain is not None:
         cores.append(plant.core.constrain)
     for split in (plant.core.trig, law.core.trig):
         if split is not None:
             cores += [split.args, split.given]
-    source = render(plant, law, sensor, sizes)
+    return cores
+
+
+def compiles(plant: Plant, law: ControlLaw) -> bool:
+    """True when numba is on and every core of ``plant`` and ``law`` is a numba function: the compiled loop.
+
+    Otherwise the same loop module runs as plain Python (``SimResponse.loop == "python"``).
+    """
+    return HAVE_NUMBA and all(is_compiled(fn) for fn in _cores(plant, law))
+
+
+def loops_for(plant: Plant, law: ControlLaw, sensor: SensorModel | None = None,
+              compiled: bool | None = None) -> ModuleType:
+    """The generated module for ``plant`` under ``law`` measured by ``sensor`` (default: the plant's own).
+
+    ``compiled`` (default :func:`compiles`) chooses numba or plain Python.  Written once into
+    :func:`cache_dir`, then imported from there.  The key covers the rendered source, the cores' own
+    modules (third-party ones included) and :func:`package_stamp`.
+    """
+    compiled = compiles(plant, law) if compiled is None else compiled and compiles(plant, law)
+    if sensor is None:
+        from smric_cli.sensors import build_sensor
+
+        sensor = build_sensor(plant)
+    sizes = sizes_of(plant, law, sensor)
+    cores = _cores(plant, law) + [vecmath.vsin]
+    source = render(plant, law, sensor, sizes, compiled)
     key = hashlib.sha256(f"{VERSION}|{source}|{_source_stamp(cores)}|{package_stamp()}".encode()).hexdigest()[:20]
     if key in _LOADED:
         return _LOADED[key]

@@ -9,12 +9,11 @@ from typing import Sequence
 import numpy as np
 
 from plants.base import Plant
-from smric_cli.kernels import is_compiled
 from smric_cli.controllers.base import ControlLaw
 from smric_cli.errors import ConfigError
 from smric_cli.sensors import SensorModel, build_sensor
 from smric_cli.signals import Signal, table
-from smric_cli.sim import codegen, loops
+from smric_cli.sim import codegen
 
 
 @dataclass(frozen=True)
@@ -84,19 +83,19 @@ class SimResponse:
     ref: np.ndarray
     completed: bool = True
     message: str = ""
-    loop: str = "specialised"
+    loop: str = "compiled"
 
     @property
     def compiled(self) -> bool:
-        """Whether numba ran it (the specialised or generic loop), not the Python path."""
-        return self.loop != "python"
+        """Whether numba ran it, not the Python path."""
+        return self.loop == "compiled"
 
     @property
     def y(self) -> np.ndarray:
         return self.x[:, list(self.plant.output_index)]
 
 
-LOOPS = ("auto", "specialised", "generic", "python")
+LOOPS = ("auto", "compiled", "python")
 
 
 def _stage_times(n_steps: int, h: float) -> np.ndarray:
@@ -133,21 +132,17 @@ def continuous_tables(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, int]:
 
 
 def choose_loop(plant: Plant, law: ControlLaw, loop: str = "auto") -> str:
-    """Which implementation runs: ``specialised`` (generated, scalar cores inlined; fastest),
-    ``generic`` (compiled array kernels through function pointers) or ``python``.
+    """Which form of the one generated loop module runs: ``compiled`` (numba, the cores inlined) or
+    ``python`` (the same source as plain Python, for cores numba cannot compile or ``SMRIC_NO_JIT=1``).
 
-    ``auto`` takes the fastest one the plant and controller support.
+    ``auto`` takes ``compiled`` whenever every core is a numba function.
     """
     if loop not in LOOPS:
         raise ConfigError(f"unknown loop {loop!r}; known: {', '.join(LOOPS)}", "loop")
-    compiled = all(is_compiled(f) for f in (plant.rhs, plant.measure, law.init, law.output, law.deriv))
-    if loop == "auto":
-        return "specialised" if codegen.available(plant, law) else ("generic" if compiled else "python")
-    if loop == "specialised" and not codegen.available(plant, law):
-        raise ConfigError(f"{plant.name}/{law.name} have no compiled scalar cores", "loop")
-    if loop == "generic" and not compiled:
-        raise ConfigError(f"{plant.name}/{law.name} kernels are not compiled", "loop")
-    return loop
+    can = codegen.compiles(plant, law)
+    if loop == "compiled" and not can:
+        raise ConfigError(f"{plant.name}/{law.name}: numba is off or a core is plain Python", "loop")
+    return "compiled" if (loop == "auto" and can) or loop == "compiled" else "python"
 
 
 def simulate(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "auto",
@@ -176,24 +171,14 @@ def simulate(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "aut
     D = np.full((n_rows, len(law.diagnostics)), np.nan)
     XC = np.zeros((n_rows, len(law.states) + len(sensor.states)))
     which = choose_loop(plant, law, loop)
-    if which != "specialised" and sensor.kind != "ideal":
-        raise ConfigError(f"the {sensor.kind} sensor runs only on the specialised loop (scalar cores, numba)",
-                          "sensor.kind")
     lo = np.array(plant.u_min, dtype=np.float64)
     hi = np.array(plant.u_max, dtype=np.float64)
     x0 = np.asarray(scenario.x0, dtype=np.float64)
+    needs_dx = law.needs_ydot if sensor.kind == "ideal" else sensor.needs_dx
     with np.errstate(all="ignore"):
-        if which == "specialised":
-            needs_dx = law.needs_ydot if sensor.kind == "ideal" else sensor.needs_dx
-            done = codegen.loops_for(plant, law, sensor).sampled(
-                x0, plant.kernel_params(scenario.params), law.gain_vector, sensor.params, wtab, rtab,
-                sensor.noise_table(n_rows), scenario.substeps, h, needs_dx, lo, hi, X, M, UC, U, D, XC)
-        else:
-            run = loops.sampled_loop if which == "generic" else loops.sampled_loop_py
-            kernels = loops.kernels_for(plant, law, which)
-            done = run(*kernels, x0, scenario.params,
-                       law.gain_vector, len(law.states), len(law.diagnostics), wtab, rtab,
-                       scenario.substeps, h, law.needs_ydot, lo, hi, X, M, UC, U, D, XC)
+        done = codegen.loops_for(plant, law, sensor, compiled=which == "compiled").sampled(
+            x0, plant.kernel_params(scenario.params), law.record, sensor.params, wtab, rtab,
+            sensor.noise_table(n_rows), scenario.substeps, h, needs_dx, lo, hi, X, M, UC, U, D, XC)
     ok = done == n_rows
     message = "" if ok else f"state or control went non-finite at t = {done * scenario.period:.6g} s; " \
                             f"{done} of {n_rows} rows kept"
@@ -211,18 +196,14 @@ def simulate_continuous(plant: Plant, law: ControlLaw, scenario: Scenario, loop:
     keeps no per-step log.
     """
     scenario.check(plant)
+    if law.core.deriv is None:
+        raise ConfigError(f"{law.name} has difference equations (a sampled law): it needs a controller period > 0",
+                          "controller.period")
     h = scenario.step
     wtab, rtab, n_steps = continuous_tables(scenario)
     z = np.zeros(plant.n_states + len(law.states))
     x0 = np.asarray(scenario.x0, dtype=np.float64)
     which = choose_loop(plant, law, loop)
-    if which == "specialised":
-        codegen.loops_for(plant, law).continuous(x0, plant.kernel_params(scenario.params), law.gain_vector, wtab, rtab, n_steps, h,
-                                                 law.needs_ydot, z)
-        return z
-    run = loops.continuous_loop if which == "generic" else loops.continuous_loop_py
-    kernels = loops.kernels_for(plant, law, which)
-    run(*kernels, x0, scenario.params, law.gain_vector,
-        len(law.states), len(law.diagnostics), wtab, rtab, n_steps, h, len(plant.measurements),
-        len(plant.inputs), law.needs_ydot, z)
+    codegen.loops_for(plant, law, compiled=which == "compiled").continuous(
+        x0, plant.kernel_params(scenario.params), law.record, wtab, rtab, n_steps, h, law.needs_ydot, z)
     return z

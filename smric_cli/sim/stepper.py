@@ -58,8 +58,6 @@ class PlantStepper:
         from smric_cli.signals import Constant
         from smric_cli.sim import codegen
 
-        if not codegen.available(plant, law):
-            raise ConfigError(f"{plant.name} has no compiled scalar cores: the stepper needs them", "plant")
         if not period > 0 or substeps < 1:
             raise ConfigError(f"needs period > 0 and substeps >= 1, got {period}, {substeps}", "sim")
         self.plant = plant

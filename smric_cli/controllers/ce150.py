@@ -1,0 +1,284 @@
+"""Sliding-mode laws for the CE 150 helicopter (paper Sections IV-V; design: ``docs/ce150-design.md``).
+
+All three share the structure of (75) through the SMRIC terms (46)-(49), axis by axis
+(``i = 1`` elevation ``theta``, ``i = 2`` azimuth ``psi``), on the measurement
+``m = (theta, psi, theta', psi')`` of the encoders and their differentiators (no true velocity,
+no motor speed is read) and the reference ``ref = (r, r', r'')``::
+
+    e_i = y_i - r_i,  e_i' = v_i - r_i',  s_i = sum e_i dt
+    sigma_i = e_i' + Lambda_i e_i + Gamma_i s_i                                   (73)
+    alpha = diag(a_theta, I_psi sin theta)                        (nominal; J_y_q = J_edot = I)
+    tau_eq_i  = alpha_i (r_i'' - Lambda_i e_i' - Gamma_i e_i)                      (47)
+    tau_dis_hat_i = -alpha_i (eta1 * sigma)_i                                      (48), k1 = 0
+    tau_v_i   = -alpha_i eta2_i switch(sigma_i; phi_i)                             (49), k2 = 0
+    tau_i     = tau_eq_i + tau_nom_i + tau_dis_hat_i + tau_v_i
+
+and differ only in ``tau_dis_hat``:
+
+* ``smric`` (I-SMRIC, (76)): the phase-lead RIC, ``eta1 = K(s)/(a s)`` with
+  ``K = K_L (T_L s + 1)/(kappa T_L s + 1)``, ``K_L = a/(3 T^2)``, ``T_L = 3T``, ``kappa = 1/3``, i.e.
+  ``eta1(s) = (3 T s + 1) / (3 T^2 s (T s + 1))``; as difference equations (exact for a held
+  ``sigma``): ``I += dt sigma``, ``L += (1 - exp(-dt/T)) (I - L)``, ``eta1 * sigma = (3 I - 2 L)/(3 T^2)``;
+* ``ric-ismc``: the first-order Q filter, ``eta1 = 1/T_Q`` (static), so that the
+  disturbance-to-estimate transfer is ``1/(T_Q s + 1)``;
+* ``ndob-ismc``: a nonlinear disturbance observer on each axis's acceleration,
+  ``d_hat = z + L v``, ``z' = -L z - L (L v + (tau_act_hat - tau_nom)/alpha)`` with the actuator
+  torque ``tau_act_hat`` from the actuator observer (below), and ``tau_dis_hat = -alpha d_hat``.
+
+Options (typed; each departure from print is one of them, see ``docs/ce150-design.md`` §3):
+
+* ``nominal`` (bool): ``tau_nom`` = the nominal viscous friction, gravity, gyroscopic and
+  centrifugal torques on the elevation, and viscous friction plus the reaction torque on the
+  azimuth (26) - the printed design leaves them all to the RIC;
+* ``lag_compensation`` (bool): the motor lags ``1/(T s + 1)^2`` are inverted through the actuator
+  observer so that the motor follows ``1/(T_c s + 1)^2`` (a lead as state feedback on the estimated
+  motor states); off, the desired rotor speed is commanded directly, as printed;
+* ``switching``: ``"sgn"`` (print) or ``"sat"``/``"tanh"`` with the boundary layer ``phi_i``;
+* ``bumpless`` (bool): the estimator starts holding the torque of the starting pose (with the
+  printed design gravity is larger than ``a_theta eta2``, and a cold start drops the helicopter).
+
+The actuator observer (always run; it needs only what the law knows) is the nominal motor and
+reaction models driven by the *applied* command, discretised exactly for a held input: with
+``e = exp(-dt/T)``, ``w <- u + (w - u) e + (m - u)(dt/T) e``, ``m <- u + (m - u) e``,
+``z_r <- u1 + (z_r - u1) exp(-dt/T_pr)``.  The torque ``tau_i`` becomes a rotor speed through the
+inverse rotor characteristic of the plant's own nominal model (:func:`plants.ce150.dynamics.rotor_inverse`),
+the main motor first; the reaction torque of this tick's ``u1`` is then added to the tail's torque.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from typing import Any, NamedTuple
+
+from plants.ce150.dynamics import hover_inputs, reaction_torque, rotor_inverse, rotor_torque
+from plants.ce150.params import NOMINAL, Params
+from smric_cli.controllers.base import SWITCHING, ControllerSpec, ControlLaw, LawCore
+from smric_cli.controllers.switching import switch
+from smric_cli.errors import ConfigError
+from smric_cli.kernels import inline
+
+Vec = tuple[float, ...]
+
+
+class Estimator(enum.IntEnum):
+    """Which disturbance estimate ``tau_dis_hat`` the law uses."""
+
+    LEAD = 0    #: the phase-lead RIC (76): smric
+    STATIC = 1  #: the first-order Q filter, eta1 = 1/T_Q: ric-ismc
+    NDOB = 2    #: the nonlinear disturbance observer: ndob-ismc
+
+
+class Record(NamedTuple):
+    """What the cores read: gains per axis, typed options, the nominal model."""
+
+    lam1: float    #: Lambda, elevation [1/s]
+    lam2: float    #: Lambda, azimuth [1/s]
+    gam1: float    #: Gamma, elevation [1/s^2]
+    gam2: float    #: Gamma, azimuth [1/s^2]
+    est1: float    #: estimator parameter, elevation: T [s] (lead), T_Q [s] (static) or L [1/s] (NDOB)
+    est2: float    #: the same, azimuth
+    eta2_1: float  #: switching gain, elevation [rad/s^2]
+    eta2_2: float  #: switching gain, azimuth [rad/s^2]
+    phi1: float    #: boundary layer, elevation [rad/s]
+    phi2: float    #: boundary layer, azimuth [rad/s]
+    tc1: float     #: compensated main-motor time constant T_c [s]
+    tc2: float     #: compensated tail-motor time constant T_c [s]
+    estimator: int  #: an :class:`Estimator`
+    switching: int  #: a :class:`~smric_cli.controllers.base.Switching`
+    nominal: bool
+    lag_compensation: bool
+    bumpless: bool
+    n: Params      #: the nominal plant the law is designed on
+
+
+#: Law states, in order.
+STATES = ("int_e_theta", "int_e_psi", "est1_a", "est2_a", "est1_b", "est2_b",
+          "m1_hat", "omega1_hat", "m2_hat", "omega2_hat", "zr_hat")
+#: Diagnostics: sigma, the disturbance estimates (torques [Nm]), V, and the desired rotor speeds.
+DIAGNOSTICS = ("sigma1", "sigma2", "dhat1", "dhat2", "V", "omega1_des", "omega2_des")
+
+
+@inline
+def _eta1_sigma(g: Record, axis_est: float, a: float, b: float, sigma: float) -> float:
+    """``(eta1 * sigma)_i`` [rad/s^2] of the RIC laws from the axis's states ``a = I, b = L`` (before their update)."""
+    if g.estimator == 0:  # lead: (3 I - 2 L)/(3 T^2)
+        return (3.0 * a - 2.0 * b) / (3.0 * axis_est * axis_est)
+    return sigma / axis_est  # static Q: sigma / T_Q
+
+
+@inline
+def _lag_command(w_des: float, m: float, w: float, T: float, tc: float, on: bool) -> float:
+    """The motor command that makes the nominal lag ``1/(T s+1)^2`` act as ``1/(T_c s+1)^2`` (unsaturated)."""
+    if not on:
+        return w_des
+    r = T / tc
+    return 2.0 * m - w + r * r * (w_des - w - 2.0 * tc * (m - w) / T)
+
+
+@inline
+def _sat1(u: float) -> float:
+    return min(max(u, -1.0), 1.0)
+
+
+@inline
+def _known_torques(g: Record, m: Vec, w1: float) -> tuple[float, float]:
+    """``tau_nom`` without the reaction torque: what the nominal model says the motors must also supply."""
+    if not g.nominal:
+        return 0.0, 0.0
+    n = g.n
+    th = m[0]
+    v1 = m[2]
+    v2 = m[3]
+    s = math.sin(th)
+    c = math.cos(th)
+    t1 = n.B_theta * v1 + n.tau_g * s + n.K_G * v2 * w1 * c - n.a_theta * v2 * v2 * s * c
+    return t1, n.B_psi * v2
+
+
+@inline
+def _alpha(g: Record, m: Vec) -> tuple[float, float]:
+    return g.n.a_theta, g.n.I_psi * max(math.sin(m[0]), 0.05)
+
+
+@inline
+def init_core(m: Vec, ref: Vec, g: Record) -> Vec:
+    """Zero integrals; the actuator observer at the hover of the measured elevation; bumpless estimator."""
+    n = g.n
+    h = hover_inputs(m[0], n)
+    a1 = 0.0
+    a2 = 0.0
+    if g.bumpless and not g.nominal:
+        # hold the starting pose: tau_dis_hat(0) = the torques of hover (gravity; the reaction on the tail)
+        al = _alpha(g, m)
+        hold1 = rotor_torque(h[0], n.a1, n.b1)
+        hold2 = rotor_torque(h[1], n.a2, n.b2)
+        if g.estimator == 0:  # -alpha I/(3T^2) with I = L: I = -3 T^2 tau/alpha
+            a1 = -3.0 * g.est1 * g.est1 * hold1 / al[0]
+            a2 = -3.0 * g.est2 * g.est2 * hold2 / al[1]
+        elif g.estimator == 2:  # d_hat = -tau/alpha
+            a1 = -hold1 / al[0]
+            a2 = -hold2 / al[1]
+    return (0.0, 0.0, a1, a2, a1, a2, h[0], h[0], h[1], h[1], h[0])
+
+
+@inline
+def output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: Record) -> tuple[Vec, Vec]:
+    """``u = (u1, u2, 0)`` [MU] and the diagnostics, from the SMRIC terms (46)-(49) per axis."""
+    n = g.n
+    e1 = m[0] - ref[0]
+    e2 = m[1] - ref[1]
+    ed1 = m[2] - ref[2]
+    ed2 = m[3] - ref[3]
+    sig1 = ed1 + g.lam1 * e1 + g.gam1 * xc[0]
+    sig2 = ed2 + g.lam2 * e2 + g.gam2 * xc[1]
+    al = _alpha(g, m)
+    teq1 = al[0] * (ref[4] - g.lam1 * ed1 - g.gam1 * e1)
+    teq2 = al[1] * (ref[5] - g.lam2 * ed2 - g.gam2 * e2)
+    if g.estimator == 2:  # NDOB: tau_dis_hat = -alpha d_hat, d_hat = z + L v
+        dh1 = -al[0] * (xc[2] + g.est1 * m[2])
+        dh2 = -al[1] * (xc[3] + g.est2 * m[3])
+    else:
+        dh1 = -al[0] * _eta1_sigma(g, g.est1, xc[2], xc[4], sig1)
+        dh2 = -al[1] * _eta1_sigma(g, g.est2, xc[3], xc[5], sig2)
+    tv1 = -al[0] * g.eta2_1 * switch(sig1, g.switching, g.phi1)
+    tv2 = -al[1] * g.eta2_2 * switch(sig2, g.switching, g.phi2)
+    kn = _known_torques(g, m, xc[7])
+    tau1 = teq1 + kn[0] + dh1 + tv1
+    wd1 = rotor_inverse(tau1, n.a1, n.b1)
+    u1 = _sat1(_lag_command(wd1, xc[6], xc[7], n.T1, g.tc1, g.lag_compensation))
+    tau2 = teq2 + kn[1] + dh2 + tv2
+    if g.nominal:
+        tau2 += reaction_torque(xc[10], u1, n)  # the tail also carries the main rotor's reaction
+    wd2 = rotor_inverse(tau2, n.a2, n.b2)
+    u2 = _sat1(_lag_command(wd2, xc[8], xc[9], n.T2, g.tc2, g.lag_compensation))
+    return (u1, u2, 0.0), (sig1, sig2, dh1, dh2, 0.5 * (sig1 * sig1 + sig2 * sig2), wd1, wd2)
+
+
+@inline
+def _motor(u: float, m: float, w: float, T: float, dt: float) -> tuple[float, float]:
+    """Exact ZOH step of ``w = u/(T s + 1)^2`` (states ``m`` first lag, ``w`` second)."""
+    e = math.exp(-dt / T)
+    return u + (m - u) * e, u + (w - u) * e + (m - u) * (dt / T) * e
+
+
+@inline
+def update_core(t: float, dt: float, m: Vec, ref: Vec, xc: Vec, u: Vec, g: Record) -> Vec:
+    """The law's difference equations over the measured period ``dt``, driven by the applied ``u``."""
+    n = g.n
+    e1 = m[0] - ref[0]
+    e2 = m[1] - ref[1]
+    sig1 = m[2] - ref[2] + g.lam1 * e1 + g.gam1 * xc[0]
+    sig2 = m[3] - ref[3] + g.lam2 * e2 + g.gam2 * xc[1]
+    a1, a2, b1, b2 = xc[2], xc[3], xc[4], xc[5]
+    if g.estimator == 0:  # lead RIC: I += dt sigma, L += (1 - exp(-dt/T)) (I - L)  (with the new I)
+        a1 = a1 + dt * sig1
+        a2 = a2 + dt * sig2
+        b1 = b1 + (1.0 - math.exp(-dt / g.est1)) * (a1 - b1)
+        b2 = b2 + (1.0 - math.exp(-dt / g.est2)) * (a2 - b2)
+    elif g.estimator == 2:  # NDOB: z' = -L z - L (L v + (tau_act - tau_known)/alpha), forward Euler
+        al = _alpha(g, m)
+        kn = _known_torques(g, m, xc[7])
+        tact1 = rotor_torque(xc[7], n.a1, n.b1)
+        tact2 = rotor_torque(xc[9], n.a2, n.b2) - (reaction_torque(xc[10], u[0], n) if g.nominal else 0.0)
+        a1 = a1 + dt * (-g.est1 * a1 - g.est1 * (g.est1 * m[2] + (tact1 - kn[0]) / al[0]))
+        a2 = a2 + dt * (-g.est2 * a2 - g.est2 * (g.est2 * m[3] + (tact2 - kn[1]) / al[1]))
+    m1, w1 = _motor(u[0], xc[6], xc[7], n.T1, dt)
+    m2, w2 = _motor(u[1], xc[8], xc[9], n.T2, dt)
+    zr = u[0] + (xc[10] - u[0]) * math.exp(-dt / n.Tpr)
+    return (xc[0] + dt * e1, xc[1] + dt * e2, a1, a2, b1, b2, m1, w1, m2, w2, zr)
+
+
+_CORE = LawCore(init=init_core, output=output_core, update=update_core)
+
+_GAINS_DOC = {"lam_theta": "Lambda_1 [1/s]", "lam_psi": "Lambda_2 [1/s]", "gam_theta": "Gamma_1 [1/s^2]",
+              "gam_psi": "Gamma_2 [1/s^2]", "eta2_theta": "eta2_1 [rad/s^2]", "eta2_psi": "eta2_2 [rad/s^2]",
+              "phi_theta": "phi_1 [rad/s]", "phi_psi": "phi_2 [rad/s]", "tc_main": "T_c1 [s]", "tc_tail": "T_c2 [s]"}
+#: The estimator's gain names per law: (elevation, azimuth).
+_EST = {Estimator.LEAD: ("T_theta", "T_psi"), Estimator.STATIC: ("TQ_theta", "TQ_psi"),
+        Estimator.NDOB: ("L_theta", "L_psi")}
+_OPTIONS = {"switching": "sat", "nominal": True, "lag_compensation": True, "bumpless": True}
+_CHOICES = {"switching": tuple(SWITCHING), "nominal": (True, False), "lag_compensation": (True, False),
+            "bumpless": (True, False)}
+
+
+def _build(name: str, est: Estimator) -> Any:
+    def build(gains: dict[str, float], options: dict[str, Any]) -> ControlLaw:
+        k1, k2 = _EST[est]
+        opts = {**_OPTIONS, **options}
+        for key in ("nominal", "lag_compensation", "bumpless"):
+            if not isinstance(opts[key], bool):
+                raise ConfigError(f"must be true or false, got {opts[key]!r}", f"controllers.{name}.options.{key}")
+        record = Record(lam1=gains["lam_theta"], lam2=gains["lam_psi"], gam1=gains["gam_theta"],
+                        gam2=gains["gam_psi"], est1=gains[k1], est2=gains[k2], eta2_1=gains["eta2_theta"],
+                        eta2_2=gains["eta2_psi"], phi1=gains["phi_theta"], phi2=gains["phi_psi"],
+                        tc1=gains["tc_main"], tc2=gains["tc_tail"], estimator=int(est),
+                        switching=int(SWITCHING[opts["switching"]]), nominal=opts["nominal"],
+                        lag_compensation=opts["lag_compensation"], bumpless=opts["bumpless"], n=NOMINAL)
+        for key in (k1, k2, "phi_theta", "phi_psi", "tc_main", "tc_tail"):
+            if gains[key] <= 0:
+                raise ConfigError(f"must be > 0, got {gains[key]}", f"controllers.{name}.gains.{key}")
+        what = {Estimator.LEAD: "lumped disturbance torque (phase-lead RIC (76))",
+                Estimator.STATIC: "lumped disturbance torque (first-order Q RIC)",
+                Estimator.NDOB: "lumped disturbance torque (NDOB)"}[est]
+        return ControlLaw(name=name, gains=dict(gains), options=opts, record=record, states=STATES,
+                          diagnostics=DIAGNOSTICS, core=_CORE, needs_ydot=True, estimates=what)
+    return build
+
+
+#: Lag-aware defaults (docs/ce150-design.md §3, stage 1 of its tuning); the printed design is configs/ce150-printed.toml.
+_COMMON = {"lam_theta": 3.0, "lam_psi": 1.0, "gam_theta": 4.5, "gam_psi": 0.25, "eta2_theta": 3.07,
+           "eta2_psi": 3.5, "phi_theta": 0.515, "phi_psi": 0.423, "tc_main": 0.070, "tc_tail": 0.058}
+
+SMRIC = ControllerSpec(
+    name="smric", description="I-SMRIC (75): integral SMC with the phase-lead RIC (76), lag-aware options",
+    plants=("ce150",), gains={**_COMMON, "T_theta": 0.922, "T_psi": 0.505}, options=_OPTIONS, choices=_CHOICES,
+    build_law=_build("smric", Estimator.LEAD))
+RIC_ISMC = ControllerSpec(
+    name="ric-ismc", description="RIC-based I-SMC with a first-order Q filter (eta1 = 1/T_Q)", plants=("ce150",),
+    gains={**_COMMON, "TQ_theta": 1.0, "TQ_psi": 1.0}, options=_OPTIONS, choices=_CHOICES,
+    build_law=_build("ric-ismc", Estimator.STATIC))
+NDOB_ISMC = ControllerSpec(
+    name="ndob-ismc", description="NDOB-based I-SMC (observer on each axis's acceleration)", plants=("ce150",),
+    gains={**_COMMON, "L_theta": 20.0, "L_psi": 20.0}, options=_OPTIONS, choices=_CHOICES,
+    build_law=_build("ndob-ismc", Estimator.NDOB))
