@@ -211,7 +211,7 @@ def test_keyboard_interrupt_mid_tick() -> None:
     runner, tr, sink, _ = make(kbd=7)
     res = runner.run()
     assert_safe_stop(tr, sink, res, StopReason.INTERRUPT)
-    assert len(sink.rows) == 8
+    assert len(sink.rows) == 8 and col(sink, "tick")[-1] == 7  # the interrupted tick's own row
     last = sink.rows[-1]
     assert last[LAYOUT.names.index("u_0")] == 0.0  # the stop row shows the safe output
     assert math.isnan(last[LAYOUT.names.index("m_0")])  # not produced in the interrupted tick
@@ -321,3 +321,19 @@ def test_request_stop_from_outside() -> None:
     runner.request_stop(StopReason.TERMINATED)
     res = runner.run()
     assert res.reason is StopReason.TERMINATED and tr.writes and all(w == SAFE for w in tr.writes)
+
+
+def test_keyboard_interrupt_while_sleeping() -> None:
+    runner, tr, sink, _ = make()
+    clock = runner.scheduler.clock
+    assert isinstance(clock, FakeClock)
+    real_sleep = clock.sleep_until
+
+    def sleep_until(t: float) -> None:
+        if t > 20 * P - 1e-9:
+            raise KeyboardInterrupt
+        real_sleep(t)
+    clock.sleep_until = sleep_until  # type: ignore[method-assign]
+    res = runner.run()
+    assert_safe_stop(tr, sink, res, StopReason.INTERRUPT)
+    assert len(sink.rows) == 20 and col(sink, "tick")[-1] == 19  # no half row for a tick that never ran

@@ -189,7 +189,7 @@ class Runner:
         self.rows = 0
         self.faults_seen = 0
         self._k_prev = -1
-        self._stage = 0
+        self._stage = -1  # -1 between ticks, else how far the current tick got (0 read, 1 law, 2 write, 3 row)
         self._flag: StopReason | None = None
         self._detail = ""
         self._error = ""
@@ -263,7 +263,8 @@ class Runner:
             except KeyboardInterrupt:
                 reason = StopReason.INTERRUPT
                 self._detail = reason.description
-                self._stop_row(self._k_prev + 1, self._t_last, 0)
+                if self._stage >= 0:  # inside a tick: log that tick, with the safe output
+                    self._stop_row(self._k_prev, self._t_last, 0)
             except Exception as exc:  # noqa: BLE001 - a failure outside a tick stage (activate, reset)
                 reason = StopReason.TRANSPORT if tr.state in (Lifecycle.ERROR, Lifecycle.INACTIVE) \
                     else StopReason.LAW
@@ -337,6 +338,7 @@ class Runner:
             tr.write_safe()
             return StopReason.LOG
         self.rows += 1
+        self._stage = -1  # between ticks
         if self._wait_every and self.rows % self._wait_every == 0:
             self.sink.wait_for_space(60.0)  # type: ignore[attr-defined]
         return None
