@@ -1,45 +1,32 @@
-"""The benchmark workload reproduces the C reference; `smric bench sim` runs and prints JSON."""
+"""`smric bench sim` runs and prints its figures (text and JSON), with the packaged C reference."""
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
-import numpy as np
 from click.testing import CliRunner
 
 from smric_cli.bench import simbench
 from smric_cli.cli.bench import bench
-from smric_cli.sim.engine import simulate_continuous
 
-README_RK4 = (0.28573681433546433, -1.0317363355662474, -1.2130987806917157, 2.05925917147158,
-              5.578698866249824, -12.791270997378488)
+SMALL = ["--steps", "500", "--repeats", "1", "--batch", "5", "--batch-duration", "0.01", "--no-whole-sim"]
 
 
-def test_reference_workload_final_state_matches_readme() -> None:
-    plant, law, scenario = simbench.workload()
-    final = simulate_continuous(plant, law, scenario)
-    np.testing.assert_allclose(final, README_RK4, rtol=0, atol=1e-6)
-    assert simbench.REFERENCE_FINAL_RK4 == README_RK4
-
-
-def test_reference_source_is_found() -> None:
-    src = simbench.find_reference()
-    assert src is not None and src.name == "reference_loop.c"
-
-
-def test_bench_sim_cli_json_small(tmp_path, monkeypatch) -> None:
+def test_bench_sim_cli_json_small(tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))  # builds the reference into a fresh cache
-    result = CliRunner().invoke(bench, ["sim", "--steps", "500", "--repeats", "1", "--batch", "5",
-                                        "--batch-duration", "0.01", "--no-whole-sim", "--json"])
+    result = CliRunner().invoke(bench, ["sim", *SMALL, "--json"])
     assert result.exit_code == 0, result.output
-    data = json.loads(result.output)
+    data = json.loads(result.stdout)  # the notes go to stderr: stdout is JSON only
+    assert "expected duration about" in result.stderr
     assert data["ours"]["n_steps"] == 500 and data["ours"]["per_step_us"] > 0
     assert data["batch"]["n_plants"] == 5 and data["batch"]["plant_steps_per_s"] > 0
     assert data["sines"]["libm_ns"] > 0 and data["sines"]["libmvec_ns"] > 0
     if data["batch"]["vector_math"]:  # the exact path is timed beside the vector one
         assert data["batch_libm"]["vector_math"] is False
+    assert Path(data["c_source"]) == simbench.find_reference()
     if "skipped" not in data["c"]:
-        assert data["max_diff_vs_c"] <= 1e-6
+        assert data["bits_equal_c"] is True and data["max_diff_vs_c"] == 0.0
         assert list((tmp_path / "smric" / "bench").glob("*/reference_loop"))
 
 
@@ -47,4 +34,34 @@ def test_bench_sim_cli_text_small() -> None:
     result = CliRunner().invoke(bench, ["sim", "--steps", "200", "--repeats", "1", "--batch", "0",
                                         "--no-whole-sim"])
     assert result.exit_code == 0, result.output
-    assert "us/step" in result.output
+    assert "us/step" in result.stdout
+    if "C     RK4: skipped" not in result.stdout:
+        assert "final state vs C: identical to the last bit" in result.stdout
+
+
+def test_quick_settings_and_estimate() -> None:
+    """--quick keeps every kind of figure but small; the stated duration follows the options."""
+    q = simbench.QUICK
+    assert q["batch"] * q["batch_duration"] < 10_000 * 20.0 / 50 and not q["whole_sim"]
+    quick = simbench.expected_seconds(repeats=q["repeats"], batch=q["batch"], batch_duration=q["batch_duration"],
+                                      single_thread=q["single_thread"], whole_sim=q["whole_sim"],
+                                      libm_batch=q["libm_batch"])
+    full = simbench.expected_seconds()
+    assert quick < 60.0 < full
+
+
+def test_quick_cli_uses_quick_settings(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    seen: dict = {}
+
+    def fake_run(**kw):  # type: ignore[no-untyped-def]
+        seen.update(kw)
+        return {"threads": 1, "ours": {"per_step_us": 1.0, "loop": "x", "repeats": 1, "tables_s": 0.0,
+                                       "per_step_us_end_to_end": 1.0},
+                "c": {"skipped": "test"}}
+
+    monkeypatch.setattr(simbench, "run", fake_run)
+    result = CliRunner().invoke(bench, ["sim", "--quick", "--batch", "7"])
+    assert result.exit_code == 0, result.output
+    assert seen["batch"] == 7 and seen["batch_duration"] == simbench.QUICK["batch_duration"]
+    assert seen["whole_sim"] is False and seen["repeats"] == 3
+    assert "expected duration about" in result.stderr and "--quick" in result.stderr

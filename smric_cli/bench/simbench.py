@@ -1,39 +1,55 @@
 """``smric bench sim``: smric's simulation speed, as a ratio to compiled C measured in the same run.
 
-Figures (see ``shared/bench/README.md`` for the workload):
+Figures:
 
 * ``ours``: the reference workload (example plant, ``ismc`` with the nominal surface, c1..c4 = 4,
-  beta = 2, paper disturbances, RK4 dt 1e-4, control recomputed at every stage) through
-  :func:`~smric_cli.sim.engine.simulate_continuous`.  A warm-up call comes first, so numba's
-  compile (or cache load) is excluded; the loop is timed on prebuilt tables (median of repeats)
-  and the disturbance/reference table building is reported separately.
-* ``c``: ``reference_loop rk4`` built once with ``gcc -O2`` into a cache keyed by its source hash.
+  beta = 2, paper disturbances, RK4 dt 1e-4, control recomputed at every stage; see the header of
+  ``smric_cli/bench/reference_loop.c``) through :func:`~smric_cli.sim.engine.simulate_continuous`.
+  A warm-up call comes first, so numba's compile (or cache load) is excluded; the loop is timed on
+  prebuilt tables (median of repeats) and the disturbance/reference table building is reported
+  separately.
+* ``c``: the same workload in C, ``smric_cli/bench/reference_loop.c`` (shipped in the package),
+  built once with ``gcc -O2 -ffp-contract=off`` into a per-user cache keyed by the hash of the
+  source, compiler and flags.  Its final state equals ours to the last bit (``bits_equal_c``).
 * ``batch``: :func:`~smric_cli.sim.batch.simulate_batch` on plants perturbed by +-30 %, sampled
   ``ismc``-nominal controller at 1e-4 s, one RK4 substep; plant-steps per second and per core.
-* ``whole_sim``: ``smric sim --plant example --controller ric-ismc`` as a subprocess, process start
-  to log written (second of two runs, so the first fills numba's cache).
+* ``whole_sim``: the default ``smric sim`` (with its report) as a subprocess of this very checkout
+  (``python -m smric_cli`` with this interpreter, never another ``smric`` on the PATH), process
+  start to report written; the second of two runs, so the first fills numba's cache; and one run
+  with ``--no-report``.
+
+The cache folder (``$XDG_CACHE_HOME/smric/bench``, default ``~/.cache``) is created owner-only; a
+built reference is run only if it and its folder belong to the user and are not writable by
+anyone else (otherwise it is rebuilt in a private temporary folder).  An unwritable cache builds
+into a temporary folder too, with a one-line notice.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib.resources
 import json
 import os
 import shutil
+import stat
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any, Callable
 
 import numpy as np
 
-#: Final state of the reference workload after 20 s (RK4), from ``shared/bench/README.md``.
+#: Final state of the reference workload after 20 s (RK4, dt 1e-4): x1..x4, z1, z2.  smric and both C
+#: references give these bits (tests/test_bench_reference.py).
 REFERENCE_FINAL_RK4 = (0.28573681433546433, -1.0317363355662474, -1.2130987806917157, 2.05925917147158,
                        5.578698866249824, -12.791270997378488)
-REFERENCE_NAME = Path("shared") / "bench" / "reference_loop.c"
+#: The reference's source, a file of this package.
+REFERENCE_SOURCE = "reference_loop.c"
+#: Compiler flags: no FMA contraction (aarch64 and -march=native would fuse otherwise, changing bits).
+CFLAGS = ("-O2", "-ffp-contract=off")
 DT = 1e-4
 N_STEPS = 200_000
 
@@ -51,16 +67,14 @@ def workload(n_steps: int = N_STEPS, dt: float = DT) -> tuple[Any, Any, Any]:
     return PLANT, law, scenario
 
 
-def find_reference(starts: Iterable[Path] | None = None) -> Path | None:
-    """``shared/bench/reference_loop.c`` in the nearest ancestor of the cwd or of this package."""
-    if starts is None:
-        starts = (Path.cwd(), Path(__file__).resolve().parent)
-    for start in starts:
-        for d in (start, *start.parents):
-            candidate = d / REFERENCE_NAME
-            if candidate.is_file():
-                return candidate
-    return None
+def find_reference() -> Path:
+    """Path of the packaged C reference (a regular file in any normal install)."""
+    path = Path(str(importlib.resources.files(__package__) / REFERENCE_SOURCE))
+    if not path.is_file():  # pragma: no cover - a broken install (package data not included)
+        from smric_cli.errors import SmricError
+
+        raise SmricError(f"{path}: the packaged C reference is missing (reinstall smric)")
+    return path
 
 
 def cache_dir() -> Path:
@@ -69,8 +83,37 @@ def cache_dir() -> Path:
     return base / "smric" / "bench"
 
 
-def build_reference(source: Path, cache: Path | None = None) -> Path | None:
-    """Compile ``source`` with ``gcc -O2`` once per source hash; ``None`` without a C compiler.
+def _private(path: Path) -> bool:
+    """``path`` belongs to this user and nobody else can write it (nor replace what is in it)."""
+    try:
+        st = path.stat()
+    except OSError:
+        return False
+    return st.st_uid == os.getuid() and not st.st_mode & (stat.S_IWGRP | stat.S_IWOTH)
+
+
+def _compile(cc: str, source: Path, exe: Path) -> None:
+    tmp = exe.with_name(f"{exe.name}.{os.getpid()}.tmp")  # atomic: concurrent runs never see half a file
+    try:
+        subprocess.run([cc, *CFLAGS, "-o", str(tmp), str(source), "-lm"], check=True, capture_output=True,
+                       text=True)
+        os.replace(tmp, exe)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def build_reference(source: Path, cache: Path | None = None,
+                    echo: Callable[[str], None] | None = None) -> Path | None:
+    """Compile ``source`` once per (source, compiler, flags) hash; ``None`` without a C compiler.
+
+    Parameters
+    ----------
+    source
+        A C file with the interface of ``reference_loop.c`` (``rk4|euler [n] [dt] [repeats]``).
+    cache
+        Cache root (default :func:`cache_dir`).
+    echo
+        Gets a one-line notice when the cache cannot be used.
 
     Raises
     ------
@@ -80,15 +123,23 @@ def build_reference(source: Path, cache: Path | None = None) -> Path | None:
     cc = shutil.which("gcc") or shutil.which("cc")
     if cc is None:
         return None
-    digest = hashlib.sha256(source.read_bytes()).hexdigest()[:16]
-    out_dir = (cache or cache_dir()) / digest
+    digest = hashlib.sha256(source.read_bytes() + "\0".join((cc, *CFLAGS)).encode()).hexdigest()[:16]
+    root = cache or cache_dir()
+    out_dir = root / digest
     exe = out_dir / "reference_loop"
-    if not exe.exists():
-        out_dir.mkdir(parents=True, exist_ok=True)
-        tmp = out_dir / f"reference_loop.{os.getpid()}.tmp"  # atomic: concurrent runs never see half a file
-        subprocess.run([cc, "-O2", "-o", str(tmp), str(source), "-lm"], check=True, capture_output=True)
-        os.replace(tmp, exe)
-    return exe
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
+        if not (_private(root) and _private(out_dir)):
+            raise PermissionError(f"{out_dir} is not private to this user")
+        if not (exe.is_file() and _private(exe)):
+            _compile(cc, source, exe)
+        return exe
+    except OSError as exc:  # an unwritable or foreign cache (read-only home, another user's folder)
+        if echo is not None:
+            echo(f"note: cannot use the cache ({exc}); building the C reference in a temporary folder")
+        tmp = Path(tempfile.mkdtemp(prefix="smric-bench-"))  # mkdtemp: owner-only, fresh
+        _compile(cc, source, tmp / "reference_loop")
+        return tmp / "reference_loop"
 
 
 def run_reference(exe: Path, mode: str = "rk4", n_steps: int = N_STEPS, dt: float = DT,
@@ -109,9 +160,9 @@ def _median_time(fn: Callable[[], Any], repeats: int) -> float:
 
 
 def time_ours(n_steps: int = N_STEPS, dt: float = DT, repeats: int = 5) -> dict[str, Any]:
-    """Time the reference workload through smric: the loop ``simulate_continuous`` runs (tables
-    excluded, reported separately), end to end, and the generic function-pointer loop for scale."""
-    from smric_cli.sim import codegen, loops
+    """Time the reference workload through smric: the generated continuous loop that
+    ``simulate_continuous`` runs (tables excluded, reported separately), and end to end."""
+    from smric_cli.sim import codegen
     from smric_cli.sim.engine import choose_loop, continuous_tables, simulate_continuous
 
     plant, law, scenario = workload(n_steps, dt)
@@ -119,31 +170,18 @@ def time_ours(n_steps: int = N_STEPS, dt: float = DT, repeats: int = 5) -> dict[
     which = choose_loop(plant, law)
     wtab, rtab, n = continuous_tables(scenario)
     z = np.zeros(plant.n_states + len(law.states))
-    zg = np.zeros_like(z)
     x0 = np.asarray(scenario.x0, dtype=np.float64)
-    g = law.gain_vector
-    kernels = (plant.rhs, plant.measure, law.init, law.output, law.deriv)
-    generic = loops.continuous_loop if which != "python" else loops.continuous_loop_py
+    params = plant.kernel_params(scenario.params)
+    loop = codegen.loops_for(plant, law, compiled=which == "compiled").continuous
 
-    def run_generic() -> None:
-        generic(*kernels, x0, scenario.params, g, len(law.states), len(law.diagnostics), wtab, rtab, n,
-                scenario.step, len(plant.measurements), len(plant.inputs), law.needs_ydot, zg)
+    def run_loop() -> None:
+        loop(x0, params, law.record, wtab, rtab, n, scenario.step, law.needs_ydot, z)
 
-    if which == "specialised":
-        fast = codegen.loops_for(plant, law).continuous
-
-        def run_loop() -> None:
-            fast(x0, scenario.params, g, wtab, rtab, n, scenario.step, law.needs_ydot, z)
-    else:
-        run_loop = run_generic
     loop_s = _median_time(run_loop, repeats)
-    generic_s = _median_time(run_generic, repeats) if which == "specialised" else loop_s
-    if which != "specialised":
-        z = zg
     tables_s = _median_time(lambda: continuous_tables(scenario), repeats)
     total_s = _median_time(lambda: simulate_continuous(plant, law, scenario), repeats)
     return {"method": "rk4", "loop": which, "n_steps": n, "dt": dt, "repeats": repeats, "loop_s": loop_s,
-            "per_step_us": loop_s / n * 1e6, "generic_per_step_us": generic_s / n * 1e6, "tables_s": tables_s,
+            "per_step_us": loop_s / n * 1e6, "tables_s": tables_s,
             "per_step_us_end_to_end": total_s / n * 1e6, "final": [float(v) for v in final],
             "final_loop": [float(v) for v in z]}
 
@@ -229,66 +267,106 @@ def time_sines(n: int = 4096, repeats: int = 200) -> dict[str, Any]:
     return out
 
 
-def time_whole_sim() -> dict[str, Any]:
-    """``smric sim`` start to log written (second of two subprocess runs), or why it was skipped."""
-    import importlib.util
+def smric_command() -> list[str]:
+    """How to start the smric of this checkout: this interpreter, ``-m smric_cli`` (never whatever
+    ``smric`` comes first on the PATH, which may be another installed copy)."""
+    return [sys.executable, "-m", "smric_cli"]
 
-    if importlib.util.find_spec("smric_cli.cli.sim") is None:
-        return {"skipped": "smric sim is not available yet"}
-    exe = shutil.which("smric")
-    cmd = [exe] if exe else [sys.executable, "-m", "smric_cli.cli.main"]
-    times = []
+
+def time_whole_sim(runs: int = 2) -> dict[str, Any]:
+    """The default ``smric sim`` (with its report), process start to files written.
+
+    ``runs`` runs with the report (the first fills numba's cache; the last is the figure), then
+    one with ``--no-report``.  A failed run gives ``{"skipped": why}``.
+    """
+    times: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
-        for i in range(2):
-            out = Path(tmp) / f"run{i}"
+        for i in range(runs + 1):
+            extra = ["--no-report"] if i == runs else []
             t0 = time.perf_counter()
-            proc = subprocess.run([*cmd, "sim", "--plant", "example", "--controller", "ric-ismc", "--out",
-                                   str(out), "--no-report"], capture_output=True, text=True)
+            proc = subprocess.run([*smric_command(), "sim", "--out", str(Path(tmp) / f"run{i}"), *extra],
+                                  capture_output=True, text=True)
             times.append(time.perf_counter() - t0)
             if proc.returncode != 0:
                 return {"skipped": f"smric sim failed ({proc.returncode}): {proc.stderr.strip()[-300:]}"}
-    return {"seconds": times[1], "first_seconds": times[0]}
+    return {"seconds": times[runs - 1], "first_seconds": times[0], "no_report_seconds": times[runs],
+            "command": "smric sim (the default run, with its report)"}
+
+
+#: RK4 plant-steps/s of each batch variant on the machine the README figures come from (2-core VM,
+#: both threads unless "1 thread"), for the duration estimate only: (workload, variant) -> rate.
+_EST_RATES = {("monte-carlo", "vector"): 80e6, ("monte-carlo", "1 thread"): 45e6, ("monte-carlo", "libm"): 22e6,
+              ("reference", "vector"): 18e6, ("reference", "1 thread"): 9e6, ("reference", "libm"): 5e6}
+_EST_WHOLE_SIM_S = 4.0            # one warm `smric sim` with its report
+_EST_FIXED_S = 10.0               # the trajectory timings, sines, C build and warm-ups
+
+
+def expected_seconds(n_steps: int = N_STEPS, repeats: int = 5, batch: int = 10_000, batch_duration: float = 20.0,
+                     single_thread: bool = True, whole_sim: bool = True, threads: int = 2,
+                     libm_batch: bool = True) -> float:
+    """A rough duration of :func:`run` with these options (warm numba cache), so the user knows what
+    they wait for; the batches dominate.  Not a measurement: the rates above are (one full run took
+    15 min there, 13 of them in the batches)."""
+    steps = batch * batch_duration / DT
+    variants = ["vector"] + (["1 thread"] if single_thread and threads > 1 else []) + (["libm"] if libm_batch else [])
+    batches = sum(steps / _EST_RATES[(kind, v)] for kind in BATCH_WORKLOADS for v in variants) if batch else 0.0
+    ours = n_steps * 2e-7 * (3 * repeats + 2)
+    return _EST_FIXED_S + ours + batches + (3 * _EST_WHOLE_SIM_S if whole_sim else 0.0)
+
+
+#: ``--quick``: every figure, smaller: well under a minute once numba's cache is warm.
+QUICK = {"repeats": 3, "batch": 1_000, "batch_duration": 2.0, "single_thread": False, "whole_sim": False,
+         "libm_batch": False}
 
 
 def run(n_steps: int = N_STEPS, repeats: int = 5, reference: Path | None = None, batch: int = 10_000,
         batch_duration: float = 20.0, single_thread: bool = True, whole_sim: bool = True,
-        echo: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """All figures of ``smric bench sim`` as a dict (``echo`` gets progress notes)."""
+        echo: Callable[[str], None] | None = None, libm_batch: bool = True) -> dict[str, Any]:
+    """All figures of ``smric bench sim`` as a dict (``echo`` gets progress notes).
+
+    Parameters
+    ----------
+    reference
+        Another C reference with the same interface (default: the packaged one).
+    libm_batch
+        Also time each batch with libm's sines (when it ran with libmvec's).
+    """
     import numba
 
     say = echo or (lambda _msg: None)
     result: dict[str, Any] = {"threads": numba.get_num_threads()}
     say("timing the reference workload through smric ...")
     result["ours"] = ours = time_ours(n_steps, DT, repeats)
-    src = reference if reference is not None else find_reference()
-    if src is None:
-        result["c"] = {"skipped": "shared/bench/reference_loop.c not found (use --reference)"}
+    src = Path(reference) if reference is not None else find_reference()
+    result["c_source"] = str(src)
+    exe = build_reference(src, echo=say)
+    if exe is None:
+        result["c"] = {"skipped": "no C compiler (gcc or cc) on the PATH"}
     else:
-        exe = build_reference(Path(src))
-        if exe is None:
-            result["c"] = {"skipped": "no C compiler"}
-        else:
-            say(f"running {exe} rk4 ...")
-            result["c"] = c = run_reference(exe, "rk4", n_steps, DT)
-            result["ratio_to_c"] = ours["per_step_us"] / c["per_step_us"]
-            result["max_diff_vs_c"] = float(np.max(np.abs(np.array(ours["final"]) - np.array(c["final"]))))
+        say(f"running {exe} rk4 ...")
+        result["c"] = c = run_reference(exe, "rk4", n_steps, DT)
+        result["ratio_to_c"] = ours["per_step_us"] / c["per_step_us"]
+        diff = np.array(ours["final"]) - np.array(c["final"])
+        result["max_diff_vs_c"] = float(np.max(np.abs(diff)))
+        result["bits_equal_c"] = bool(np.array_equal(np.array(ours["final"]), np.array(c["final"])))
     if n_steps == N_STEPS:
-        result["max_diff_vs_readme"] = float(np.max(np.abs(np.array(ours["final"]) - REFERENCE_FINAL_RK4)))
+        result["bits_equal_published"] = bool(np.array_equal(np.array(ours["final"]), REFERENCE_FINAL_RK4))
     say("timing sines (libm, libmvec) ...")
     result["sines"] = time_sines()
     if batch > 0:
         for kind in BATCH_WORKLOADS:
             key = "batch" if kind == "monte-carlo" else "batch_reference"
-            say(f"batch ({kind}) of {batch} plants over {batch_duration} s ...")
+            say(f"batch ({kind}) of {batch} plants over {batch_duration:g} s "
+                f"({batch * batch_duration / DT:.3g} plant-steps) ...")
             result[key] = time_batch(batch, batch_duration, kind=kind)
             if single_thread and result["threads"] > 1:
                 say("... and with 1 thread")
                 result[f"{key}_1_thread"] = time_batch(batch, batch_duration, threads=1, kind=kind)
-            if result[key]["vector_math"]:
+            if libm_batch and result[key]["vector_math"]:
                 say("... and with libm's sines (the scalar loops' bits)")
                 result[f"{key}_libm"] = time_batch(batch, batch_duration, kind=kind, vector_math=False)
     if whole_sim:
-        say("timing smric sim (two runs) ...")
+        say("timing the default smric sim (two runs with the report, one without) ...")
         result["whole_sim"] = time_whole_sim()
     return result
 
@@ -297,19 +375,19 @@ def format_lines(r: dict[str, Any]) -> list[str]:
     """The human-readable summary, one figure per line."""
     ours = r["ours"]
     lines = [f"ours  RK4: {ours['per_step_us']:.4g} us/step ({ours['loop']} loop, median of {ours['repeats']}; "
-             f"tables {ours['tables_s'] * 1e3:.3g} ms extra, end to end {ours['per_step_us_end_to_end']:.4g} us/step)",
-             f"ours  RK4 generic function-pointer loop: {ours['generic_per_step_us']:.4g} us/step "
-             "(third-party kernels without scalar cores)"]
+             f"tables {ours['tables_s'] * 1e3:.3g} ms extra, end to end {ours['per_step_us_end_to_end']:.4g} us/step)"]
     c = r.get("c", {})
     if "skipped" in c:
         lines.append(f"C     RK4: skipped ({c['skipped']})")
     else:
-        lines.append(f"C     RK4: {c['per_step_us']:.4g} us/step (gcc -O2, median of {c['repeats']})")
+        lines.append(f"C     RK4: {c['per_step_us']:.4g} us/step ({' '.join(CFLAGS)}, median of {c['repeats']}; "
+                     f"{Path(r.get('c_source', REFERENCE_SOURCE)).name})")
         lines.append(f"ratio to C: {r['ratio_to_c']:.3g}x")
-        lines.append(f"final state vs C: max |diff| = {r['max_diff_vs_c']:.3g} "
-                     f"({'OK' if r['max_diff_vs_c'] <= 1e-6 else 'MISMATCH'}, tolerance 1e-6)")
-    if "max_diff_vs_readme" in r:
-        lines.append(f"final state vs README: max |diff| = {r['max_diff_vs_readme']:.3g}")
+        lines.append("final state vs C: " + ("identical to the last bit" if r["bits_equal_c"] else
+                                             f"DIFFERENT, max |diff| = {r['max_diff_vs_c']:.3g}"))
+    if "bits_equal_published" in r:
+        lines.append("final state vs the published figures (smric_cli/bench/simbench.py): "
+                     + ("identical" if r["bits_equal_published"] else "DIFFERENT"))
     if "sines" in r:
         sn = r["sines"]
         vec = (f"libmvec {sn['libmvec_ns']:.3g} ns ({sn['vector_width']} lanes)" if sn["vector_available"]
@@ -330,5 +408,6 @@ def format_lines(r: dict[str, Any]) -> list[str]:
     w = r.get("whole_sim")
     if w is not None:
         lines.append(f"whole smric sim: skipped ({w['skipped']})" if "skipped" in w
-                     else f"whole smric sim: {w['seconds']:.3g} s (first run {w['first_seconds']:.3g} s)")
+                     else f"whole smric sim (default run, with its report): {w['seconds']:.3g} s warm "
+                          f"(first run {w['first_seconds']:.3g} s; without the report {w['no_report_seconds']:.3g} s)")
     return lines

@@ -14,32 +14,56 @@ def bench() -> None:
 
 
 @bench.command("sim")
+@click.option("--quick", is_flag=True,
+              help="Every figure, smaller (3 repeats, a 1000-plant 2 s batch, no 1-thread/libm batches, "
+                   "no whole `smric sim`): under a minute once numba's cache is warm.")
 @click.option("--steps", type=click.IntRange(min=1), default=200_000, show_default=True,
               help="RK4 steps of the reference workload (dt 1e-4).")
-@click.option("--repeats", type=click.IntRange(min=1), default=5, show_default=True,
-              help="Timed repeats (the median is reported).")
+@click.option("--repeats", type=click.IntRange(min=1), default=None,
+              help="Timed repeats, the median is reported [default: 5; --quick: 3].")
 @click.option("--reference", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
-              help="reference_loop.c [default: shared/bench/reference_loop.c above the cwd or package].")
-@click.option("--batch", "batch_size", type=click.IntRange(min=0), default=10_000, show_default=True,
-              help="Perturbed plants in the Monte Carlo batch (0: skip).")
-@click.option("--batch-duration", type=click.FloatRange(min=0, min_open=True), default=20.0,
-              show_default=True, help="Simulated seconds of the batch.")
-@click.option("--single-thread/--no-single-thread", default=True, show_default=True,
-              help="Also time the batch on one thread, to show scaling.")
-@click.option("--whole-sim/--no-whole-sim", default=True, show_default=True,
-              help="Time a whole `smric sim` run as a subprocess.")
-@click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
-def sim(steps: int, repeats: int, reference: Path | None, batch_size: int, batch_duration: float,
-        single_thread: bool, whole_sim: bool, as_json: bool) -> None:
-    """Simulation speed: per-step time vs C, Monte Carlo throughput, whole `smric sim`."""
+              help="Another C reference with the same interface [default: the packaged "
+                   "smric_cli/bench/reference_loop.c].")
+@click.option("--batch", "batch_size", type=click.IntRange(min=0), default=None,
+              help="Perturbed plants in the Monte Carlo batch, 0 skips it [default: 10000; --quick: 1000].")
+@click.option("--batch-duration", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Simulated seconds of the batch [default: 20; --quick: 2].")
+@click.option("--single-thread/--no-single-thread", default=None,
+              help="Also time the batch on one thread, to show scaling [default: on; --quick: off].")
+@click.option("--whole-sim/--no-whole-sim", default=None,
+              help="Time the default `smric sim` as a subprocess [default: on; --quick: off].")
+@click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON (notes still go to stderr).")
+def sim(quick: bool, steps: int, repeats: int | None, reference: Path | None, batch_size: int | None,
+        batch_duration: float | None, single_thread: bool | None, whole_sim: bool | None, as_json: bool) -> None:
+    """Simulation speed: per-step time vs C, Monte Carlo throughput, whole `smric sim`.
+
+    The full run takes several minutes (it says how long before it starts); --quick gives
+    every figure in under a minute.  The first run after an install also compiles numba's
+    loops (about a minute more).
+    """
+    import numba
+
     from smric_cli.bench import simbench
 
-    echo = None if as_json else (lambda msg: click.echo(msg, err=True))
-    result = simbench.run(n_steps=steps, repeats=repeats, reference=reference, batch=batch_size,
-                          batch_duration=batch_duration, single_thread=single_thread, whole_sim=whole_sim,
-                          echo=echo)
+    base = simbench.QUICK if quick else {"repeats": 5, "batch": 10_000, "batch_duration": 20.0,
+                                         "single_thread": True, "whole_sim": True, "libm_batch": True}
+    given = {"repeats": repeats, "batch": batch_size, "batch_duration": batch_duration,
+             "single_thread": single_thread, "whole_sim": whole_sim}
+    opts = {**base, **{k: v for k, v in given.items() if v is not None}}
+    say = lambda msg: click.echo(msg, err=True)  # noqa: E731 - progress on stderr, figures on stdout
+    est = simbench.expected_seconds(steps, opts["repeats"], opts["batch"], opts["batch_duration"],
+                                    opts["single_thread"], opts["whole_sim"], numba.get_num_threads(),
+                                    opts["libm_batch"])
+    say(f"smric bench sim{' --quick' if quick else ''}: expected duration about {_duration(est)} with a warm "
+        "numba cache (the first run after an install compiles for about a minute more)"
+        + ("" if quick else "; --quick gives every figure in under a minute"))
+    result = simbench.run(n_steps=steps, reference=reference, echo=say, **opts)
     if as_json:
         click.echo(json.dumps(result, indent=2))
     else:
         for line in simbench.format_lines(result):
             click.echo(line)
+
+
+def _duration(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 90 else f"{seconds / 60:.0f} min"

@@ -1,0 +1,107 @@
+"""The packaged C reference (smric_cli/bench/reference_loop.c) gives smric's final state to the last bit;
+where ../shared/bench is beside the repository, its C reference agrees with ours to the last bit too.
+Also: the build cache is private, and the whole-sim timing starts this checkout's smric."""
+
+from __future__ import annotations
+
+import os
+import stat
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from smric_cli.bench import simbench
+from smric_cli.sim.engine import simulate_continuous
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "bench" / "reference_loop.c"
+N = 200_000  # the whole 20 s workload: the C runs it in a few ms per repeat
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    exe = simbench.build_reference(simbench.find_reference(), tmp_path_factory.mktemp("cache"))
+    if exe is None:
+        pytest.skip("no C compiler (gcc or cc) on the PATH")
+    return exe
+
+
+def _final(exe: Path, method: str = "rk4", n: int = N) -> np.ndarray:
+    return np.array(simbench.run_reference(exe, method, n, simbench.DT, repeats=1)["final"])
+
+
+def test_packaged_reference_is_package_data() -> None:
+    src = simbench.find_reference()
+    assert src.is_file() and src.parent == Path(simbench.__file__).parent and src.name == "reference_loop.c"
+
+
+def test_smric_equals_packaged_c_bit_for_bit(built: Path) -> None:
+    plant, law, scenario = simbench.workload()
+    ours = simulate_continuous(plant, law, scenario)
+    np.testing.assert_array_equal(ours, _final(built))
+
+
+def test_published_final_state_bit_for_bit() -> None:
+    """The figures stated in the docs are what the code gives (assert_array_equal: the claim is bits)."""
+    plant, law, scenario = simbench.workload()
+    np.testing.assert_array_equal(simulate_continuous(plant, law, scenario), simbench.REFERENCE_FINAL_RK4)
+
+
+def test_short_runs_agree_too(built: Path) -> None:
+    plant, law, scenario = simbench.workload(n_steps=1234)
+    np.testing.assert_array_equal(simulate_continuous(plant, law, scenario), _final(built, n=1234))
+
+
+@pytest.mark.skipif(not SHARED.is_file(), reason="no ../shared/bench beside the repository")
+@pytest.mark.parametrize("method", ["rk4", "euler"])
+def test_shared_reference_agrees_with_ours(built: Path, tmp_path: Path, method: str) -> None:
+    other = simbench.build_reference(SHARED, tmp_path)
+    assert other is not None
+    np.testing.assert_array_equal(_final(other, method), _final(built, method))
+
+
+def test_cache_is_private_and_reused(tmp_path: Path) -> None:
+    src = simbench.find_reference()
+    first = simbench.build_reference(src, tmp_path / "c")
+    if first is None:
+        pytest.skip("no C compiler")
+    assert stat.S_IMODE(first.parent.stat().st_mode) & 0o077 == 0
+    mtime = first.stat().st_mtime_ns
+    assert simbench.build_reference(src, tmp_path / "c") == first and first.stat().st_mtime_ns == mtime
+
+
+def test_foreign_writable_cache_is_not_run(tmp_path: Path) -> None:
+    """A binary in a folder others can write could have been planted: build a private one instead."""
+    src = simbench.find_reference()
+    exe = simbench.build_reference(src, tmp_path / "c")
+    if exe is None:
+        pytest.skip("no C compiler")
+    exe.parent.chmod(0o777)
+    notes: list[str] = []
+    other = simbench.build_reference(src, tmp_path / "c", echo=notes.append)
+    assert other is not None and other != exe and notes and "temporary folder" in notes[0]
+    np.testing.assert_array_equal(_final(other, n=100), _final(exe, n=100))
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes anywhere: an unwritable cache cannot be made")
+def test_unwritable_cache_builds_in_a_temporary_folder(tmp_path: Path) -> None:
+    ro = tmp_path / "ro"
+    ro.mkdir(mode=0o500)
+    notes: list[str] = []
+    exe = simbench.build_reference(simbench.find_reference(), ro / "cache", echo=notes.append)
+    if exe is None:
+        pytest.skip("no C compiler")
+    assert exe.is_file() and notes
+
+
+def test_whole_sim_runs_this_checkout() -> None:
+    """`python -m smric_cli` with this interpreter: the checkout under test, not another smric on the PATH."""
+    cmd = simbench.smric_command()
+    assert cmd[:3] == [sys.executable, "-m", "smric_cli"]
+    out = subprocess.run([*cmd, "--version"], capture_output=True, text=True, check=True).stdout
+    assert out.startswith("smric")
+    where = subprocess.run([sys.executable, "-c", "import smric_cli; print(smric_cli.__file__)"],
+                           capture_output=True, text=True, check=True).stdout.strip()
+    assert Path(where).parent == Path(simbench.__file__).parent.parent
