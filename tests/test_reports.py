@@ -35,7 +35,8 @@ def test_integrals_of_a_constant_error() -> None:
     t, e = grid(), np.full(10001, -0.5)
     assert M.iae(t, e) == pytest.approx(5.0)
     assert M.ise(t, e) == pytest.approx(2.5)
-    assert M.itae(t, e, 0.0) == pytest.approx(0.5 * 10.0 ** 2 / 2)
+    # Left rectangles: sum_k (k dt) 0.5 dt over the 10000 held ticks (the last counts for nothing).
+    assert M.itae(t, e, 0.0) == pytest.approx(0.5 * DT ** 2 * 9999 * 10000 / 2)
     assert M.rms(t, e) == pytest.approx(0.5)
 
 
@@ -45,7 +46,7 @@ def test_integrals_start_at_onset() -> None:
     m = M.output_metrics(t, y, np.zeros_like(t), onset=4.0, residual_from=8.0, settle_band=0.02,
                          settle_abs=0.02)
     assert m["IAE"] == pytest.approx(6.0)
-    assert m["ITAE"] == pytest.approx(6.0 ** 2 / 2)
+    assert m["ITAE"] == pytest.approx(DT ** 2 * 5999 * 6000 / 2)  # left rectangles over 6000 ticks
     assert m["max_abs_error"] == 1.0 and m["residual_max_abs_error"] == 1.0
 
 

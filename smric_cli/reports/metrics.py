@@ -1,7 +1,15 @@
 """Performance metrics of one run.
 
 All functions take sampled signals on a time grid ``t`` (strictly increasing, not necessarily
-uniform).  Integrals use the trapezoid rule.  ``e = y - ref`` is the tracking error of one output.
+uniform).  ``e = y - ref`` is the tracking error of one output.
+
+Integrals are **left rectangles over ticks** (:func:`hold_integral`): each tick's value is held
+until the next tick, ``int f dt = sum_k f_k (t_{k+1} - t_k)``, and the last tick, which is held for
+no time, counts for nothing.  That is what a sampled controller's signals are (the applied ``u`` is
+exactly piecewise constant, so its integrals are exact), and it is the rule the Monte Carlo batch
+(:mod:`smric_cli.sim.batch`) accumulates online, so a report's ``IAE`` and a Monte Carlo summary's
+``iae_<output>`` are one number for the same run (to rounding).  :data:`INTEGRAL_RULE` states it
+in the report documents.
 
 Definitions
 -----------
@@ -11,8 +19,8 @@ Windows
     the reference step ``t_step`` precedes the onset, else ``[t_step, t_end]``: step-response
     metrics then describe the response to the reference, not to the disturbance.
 IAE, ISE, ITAE, RMS
-    ``int |e| dt``, ``int e^2 dt``, ``int (t - onset) |e| dt`` and ``sqrt(ISE / T)`` over ``t >= onset``,
-    ``T`` the window length (``|e|`` itself for a one-sample window).
+    ``int |e| dt``, ``int e^2 dt``, ``int (t - onset) |e| dt`` and ``sqrt(ISE / T)`` over ticks
+    ``t_k >= onset`` (left rectangles), ``T`` the window length (``|e|`` itself for a one-sample window).
 max_abs_error
     ``max |e|`` after onset.
 Reference step
@@ -43,7 +51,8 @@ residual_max_abs_error
     ``max |e|`` for ``t >= residual_from`` (default ``meta["report"]["residual_from"]``, else 8 s);
     NaN if the run ends before.
 effort_u2, effort_abs
-    ``int u^2 dt`` and ``int |u| dt`` over the whole run, ``u`` the applied (saturated) control.
+    ``int u^2 dt`` and ``int |u| dt`` over the whole run, ``u`` the applied (saturated) control
+    (left rectangles: exact, as ``u`` is held between ticks).
 chattering
     Total variation of ``u`` per second: ``sum |u[k+1] - u[k]| / (t_end - t_0)``.  A square wave of
     amplitude ``A`` and frequency ``f`` scores ``4 A f``.
@@ -69,7 +78,7 @@ import numpy as np
 import pyarrow as pa
 
 __all__ = [
-    "trapz", "iae", "ise", "itae", "rms", "step_info", "overshoot", "rise_time", "settling_time",
+    "INTEGRAL_RULE", "hold_integral", "trapz", "iae", "ise", "itae", "rms", "step_info", "overshoot", "rise_time", "settling_time",
     "steady_state_error", "control_effort", "chattering_index", "reaching_time", "loop_timing",
     "output_metrics", "input_metrics", "run_metrics", "flatten", "settings",
 ]
@@ -77,26 +86,40 @@ __all__ = [
 FAULT_OVERRUN = 2
 
 
+#: The integration rule, in the words the report documents print under their tables.
+INTEGRAL_RULE = ("IAE, ISE, ITAE, RMS, effort: left rectangles over ticks, each tick's value held until the "
+                 "next tick (one controller period), the last tick counting for nothing; error integrals over "
+                 "ticks t >= onset. The Monte Carlo summary's iae_*/ise_* use the same rule.")
+
+
+def hold_integral(t: np.ndarray, f: np.ndarray) -> float:
+    """``sum_k f_k (t_{k+1} - t_k)``: ``f`` held from each tick to the next (0 for fewer than two)."""
+    if len(t) < 2:
+        return 0.0
+    return float(np.sum(f[:-1] * np.diff(t)))
+
+
 def trapz(t: np.ndarray, f: np.ndarray) -> float:
-    """Trapezoid integral of ``f`` over ``t`` (0 for fewer than two samples)."""
+    """Trapezoid integral of ``f`` over ``t`` (0 for fewer than two samples); for smooth signals
+    between samples, not used by the report's metrics (see :func:`hold_integral`)."""
     if len(t) < 2:
         return 0.0
     return float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(t)))
 
 
 def iae(t: np.ndarray, e: np.ndarray) -> float:
-    """Integral of ``|e|``."""
-    return trapz(t, np.abs(e))
+    """Integral of ``|e|`` (left rectangles)."""
+    return hold_integral(t, np.abs(e))
 
 
 def ise(t: np.ndarray, e: np.ndarray) -> float:
-    """Integral of ``e^2``."""
-    return trapz(t, e * e)
+    """Integral of ``e^2`` (left rectangles)."""
+    return hold_integral(t, e * e)
 
 
 def itae(t: np.ndarray, e: np.ndarray, t0: float) -> float:
-    """Integral of ``(t - t0) |e|``."""
-    return trapz(t, (t - t0) * np.abs(e))
+    """Integral of ``(t - t0) |e|`` (left rectangles)."""
+    return hold_integral(t, (t - t0) * np.abs(e))
 
 
 def rms(t: np.ndarray, e: np.ndarray) -> float:
@@ -186,8 +209,8 @@ def steady_state_error(t: np.ndarray, e: np.ndarray, fraction: float = 0.1) -> f
 
 
 def control_effort(t: np.ndarray, u: np.ndarray) -> tuple[float, float]:
-    """``(int u^2 dt, int |u| dt)``."""
-    return trapz(t, u * u), trapz(t, np.abs(u))
+    """``(int u^2 dt, int |u| dt)``, exact for the held (ZOH) control."""
+    return hold_integral(t, u * u), hold_integral(t, np.abs(u))
 
 
 def chattering_index(t: np.ndarray, u: np.ndarray) -> float:

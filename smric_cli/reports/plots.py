@@ -2,10 +2,29 @@
 
 Figures are built with :class:`matplotlib.figure.Figure` on the Agg canvas, never through pyplot,
 so nothing needs a display and no global figure state leaks between calls.
+
+What a control engineer expects of them, and how it is done here:
+
+* **One colour per controller, in every plot** (:func:`colours`): the built-in controllers have
+  fixed colours (:data:`CONTROLLER_COLOURS`); any other name gets one from a hash of the name, so
+  it too is the same in every report.  Two runs of the same controller (different gains) get the
+  next free colour, in run order.
+* **Scaled to what matters** (:func:`limits`): the y range of an axis covers the bulk of every run
+  (its 1st-99th percentiles, padded).  When the extremes lie far outside (the onset spikes of
+  ``u``, a diverging ``sigma``, one run that blew up), the axis is clipped to the bulk and says so
+  in the figure ("clipped: ... off scale"), and the extremes are marked with arrows at the edge.
+* **Signals named as in the paper**, in mathtext: ``y_1``, ``r_1``, ``e_1``, ``u_1``, ``sigma_1``,
+  ``w_1`` and its estimate ``w-hat_1``, a RIC's compensation ``d-hat_1``; with the unit in
+  brackets where the log states one (Parquet field metadata ``unit``, or ``meta["plant"]["units"]``).
+* **Only plots that apply**: no sliding-variable figure without ``sigma``, no disturbance figure
+  without a disturbance or an estimate of one, no lateness histogram for a simulation (lateness is
+  finite only in real-time runs).
 """
 
 from __future__ import annotations
 
+import re
+import zlib
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -15,10 +34,126 @@ from matplotlib.figure import Figure
 
 from smric_cli.reports import Run
 
-__all__ = ["plot_runs", "PLOTS"]
+__all__ = ["plot_runs", "build_figures", "PLOTS", "CONTROLLER_COLOURS", "colours", "limits", "tex", "unit_of"]
 
 DPI = 100
+#: Fixed colours of the built-in controllers (matplotlib's tab10 names).
+CONTROLLER_COLOURS = {"ndobc": "tab:blue", "ndob-ismc": "tab:orange", "ismc": "tab:green",
+                      "ric-ismc": "tab:red"}
+_PALETTE = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
+            "tab:olive", "tab:cyan", "tab:gray")
+#: An axis is clipped when the full range is this many times the bulk's.
+CLIP_RATIO = 3.0
+_GREEK = {"alpha", "beta", "gamma", "delta", "eta", "theta", "lambda", "mu", "phi", "psi", "rho", "sigma", "tau",
+          "omega", "xi", "zeta", "kappa", "nu", "chi", "epsilon"}
 
+
+# --- colours, names, units -------------------------------------------------------------------------
+
+def controller_of(r: Run) -> str:
+    """The run's controller name (its label when the log names none)."""
+    return str((r.meta.get("controller") or {}).get("name") or r.label)
+
+
+def _preferred(name: str) -> str:
+    if name in CONTROLLER_COLOURS:
+        return CONTROLLER_COLOURS[name]
+    return _PALETTE[4 + zlib.crc32(name.encode()) % (len(_PALETTE) - 4)]  # stable across processes
+
+
+def colours(names: Sequence[str]) -> list[str]:
+    """A colour per run, from its controller's name: fixed, and distinct within one report."""
+    out: list[str] = []
+    for name in names:
+        c = _preferred(name)
+        if c in out:  # a second run of the same controller: the next free colour
+            start = _PALETTE.index(c) if c in _PALETTE else 0
+            c = next((p for k in range(1, len(_PALETTE) + 1)
+                      if (p := _PALETTE[(start + k) % len(_PALETTE)]) not in out), c)
+        out.append(c)
+    return out
+
+
+def tex(name: str, hat: bool = False) -> str:
+    """A signal name in mathtext: ``sigma1 -> sigma_1``, ``y1_dot -> y-dot_1``, ``theta -> theta``."""
+    base, dot = (name[:-4], True) if name.endswith("_dot") else (name, False)
+    m = re.fullmatch(r"([A-Za-z]+?)_?(\d*)", base)
+    if m is None:
+        return name.replace("_", " ")
+    stem, sub = m.groups()
+    sym = f"\\{stem}" if stem in _GREEK else stem
+    if dot:
+        sym = f"\\dot{{{sym}}}"
+    if hat:
+        sym = f"\\hat{{{sym}}}"
+    return f"${sym}_{{{sub}}}$" if sub else f"${sym}$"
+
+
+def related(symbol: str, output: str) -> str:
+    """The reference or error of an output: ``y1 -> r_1`` / ``e_1``, ``theta -> r_theta`` / ``e_theta``."""
+    m = re.fullmatch(r"y_?(\d+)", output)
+    if m:
+        return tex(f"{symbol}{m.group(1)}")
+    return f"${symbol}_{{{tex(output).strip('$')}}}$"
+
+
+def unit_of(r: Run, column: str, name: str) -> str:
+    """The unit of ``column`` (signal ``name``): Parquet field metadata ``unit``, else the plant's
+    ``units`` table in the log's metadata; ``""`` when the log states none."""
+    if column in r.table.column_names:
+        md = r.table.schema.field(column).metadata or {}
+        if b"unit" in md:
+            return md[b"unit"].decode()
+    units = (r.meta.get("plant") or {}).get("units") or {}
+    return str(units.get(column) or units.get(name) or "")
+
+
+def _with_unit(label: str, unit: str) -> str:
+    return f"{label} [{unit}]" if unit and unit not in ("1", "-") else label
+
+
+# --- axis limits ------------------------------------------------------------------------------------
+
+def limits(series: Sequence[np.ndarray]) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
+    """``(ylim, off_scale)`` for the values of one axis (one array per line).
+
+    ``ylim`` covers the 1st-99th percentiles of every line (lines whose bulk is over ten times the
+    typical line's are left out: they are the ones that blew up), padded by 8 %; ``None`` when the
+    full range is within :data:`CLIP_RATIO` times that, i.e. when nothing needs clipping.
+    ``off_scale`` is the full ``(min, max)`` when clipped.
+    """
+    finite = [v[np.isfinite(v)] for v in series]
+    finite = [v for v in finite if v.size]
+    if not finite:
+        return None, None
+    bulk = np.array([np.percentile(v, [1, 99]) for v in finite])
+    spans = bulk[:, 1] - bulk[:, 0]
+    typical = float(np.median(spans))
+    keep = spans <= 10.0 * typical if typical > 0 else np.ones(len(spans), dtype=bool)
+    lo, hi = float(bulk[keep, 0].min()), float(bulk[keep, 1].max())
+    full = (float(min(v.min() for v in finite)), float(max(v.max() for v in finite)))
+    pad = 0.08 * (hi - lo) if hi > lo else max(1e-12, 0.08 * abs(hi))
+    lo, hi = lo - pad, hi + pad
+    if full[1] - full[0] <= CLIP_RATIO * (hi - lo) or full[1] - full[0] == 0:
+        return None, None
+    return (lo, hi), full
+
+
+def _apply_limits(ax, series: Sequence[np.ndarray]) -> None:  # type: ignore[no-untyped-def]
+    ylim, full = limits(series)
+    if ylim is None or full is None:
+        return
+    ax.set_ylim(*ylim)
+    beyond = [f"down to {full[0]:.3g}" if full[0] < ylim[0] else "", f"up to {full[1]:.3g}" if full[1] > ylim[1] else ""]
+    ax.text(0.01, 0.97, f"y clipped to the bulk of the data; off scale: {', '.join(b for b in beyond if b)}",
+            transform=ax.transAxes, va="top", ha="left", fontsize="x-small", color="0.25",
+            bbox={"boxstyle": "round", "fc": "white", "ec": "0.7", "alpha": 0.85})
+    for edge, beyond in ((ylim[1], full[1] > ylim[1]), (ylim[0], full[0] < ylim[0])):
+        if beyond:
+            ax.axhline(edge, color="0.5", lw=0.6, ls=(0, (1, 3)))
+
+
+# --- figure scaffolding -----------------------------------------------------------------------------
 
 def _union(runs: Sequence[Run], key: Callable[[Run], list[str]]) -> list[str]:
     seen: dict[str, None] = {}
@@ -40,10 +175,10 @@ def _inputs(r: Run) -> list[str]:
                                                                if not n.startswith("cmd_")])
 
 
-def _grid(names: list[str], title: str) -> tuple[Figure, list]:
-    fig = Figure(figsize=(9.5, 2.4 * len(names) + 0.6), dpi=DPI, layout="constrained")
+def _grid(n: int, title: str) -> tuple[Figure, list]:
+    fig = Figure(figsize=(9.5, 2.4 * n + 0.6), dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
     fig.suptitle(title)
     axes[-1].set_xlabel("t [s]")
     for ax in axes:
@@ -51,7 +186,7 @@ def _grid(names: list[str], title: str) -> tuple[Figure, list]:
     return fig, list(axes)
 
 
-def _save(fig: Figure, axes: list, path: Path) -> Path:
+def _legend(fig: Figure, axes: list) -> Figure:
     # One legend outside the axes: it never hides a trace, and loc="best" is slow on long runs.
     handles: dict[str, object] = {}
     for ax in axes:
@@ -59,10 +194,11 @@ def _save(fig: Figure, axes: list, path: Path) -> Path:
             handles.setdefault(lab, h)
     if handles:
         fig.legend(list(handles.values()), list(handles), loc="outside right upper", fontsize="small")
-    fig.savefig(path, format="png", metadata={"Software": None})  # no version stamp: stable bytes
-    return path
+    return fig
 
 
+#: (label, values, style, shared): a *shared* series (reference, true disturbance) identical in every
+#: run is drawn once, in black.
 Series = list[tuple[str, np.ndarray, dict, bool]]
 
 
@@ -70,41 +206,57 @@ def _same(arrays: list[np.ndarray]) -> bool:
     return all(a.shape == arrays[0].shape and np.allclose(a, arrays[0], equal_nan=True) for a in arrays)
 
 
-def _plot_lines(runs: Sequence[Run], out: Path, title: str, names: list[str],
-                series: Callable[[Run, str], Series]) -> Path:
-    """One subplot per name; ``series(run, name)`` gives (label, values, style, shared) tuples.
-
-    A *shared* series (reference, true disturbance) that is identical in every run is drawn once,
-    in black, instead of once per run.
-    """
-    fig, axes = _grid(names, title)
+def _lines(runs: Sequence[Run], title: str, rows: list[tuple[str, Callable[[Run], Series]]]) -> Figure:
+    """One subplot per row ``(y label, series(run))``, every run's lines in its controller's colour."""
+    fig, axes = _grid(len(rows), title)
     times = [r.column("t") for r in runs]
-    for ax, name in zip(axes, names):
-        per_run = [series(r, name) for r in runs]
+    cols = colours([controller_of(r) for r in runs])
+    many = len(runs) > 1
+    for ax, (ylabel, series) in zip(axes, rows):
+        per_run = [series(r) for r in runs]
+        drawn: list[np.ndarray] = []
         for j, (label, _, style, shared) in enumerate(per_run[0] if per_run else []):
             vals = [s[j][1] for s in per_run]
-            if shared and len(runs) > 1 and _same(vals) and _same(times):
+            if shared and many and _same(vals) and _same(times):
                 if np.any(np.isfinite(vals[0])):
-                    ax.plot(times[0], vals[0], color="k", label=label.strip(), **style)
+                    ax.plot(times[0], vals[0], color="k", label=label, **style)
+                    drawn.append(vals[0])
                 continue
-            for i, (r, t, v) in enumerate(zip(runs, times, vals)):
+            for r, t, v, c in zip(runs, times, vals, cols):
                 if np.any(np.isfinite(v)):
-                    ax.plot(t, v, color=f"C{i % 10}", label=f"{r.label} {label}".strip(), **style)
-        ax.set_ylabel(name)
-    return _save(fig, axes, out)
+                    ax.plot(t, v, color=c, label=f"{r.label}: {label}" if many else label, **style)
+                    drawn.append(v)
+        ax.set_ylabel(ylabel)
+        _apply_limits(ax, drawn)
+    return _legend(fig, axes)
 
 
-def plot_outputs(runs: Sequence[Run], out: Path) -> Path | None:
+def _nan_like(r: Run) -> np.ndarray:
+    return np.full(r.table.num_rows, np.nan)
+
+
+# --- the figures --------------------------------------------------------------------------------------
+
+def fig_outputs(runs: Sequence[Run]) -> Figure | None:
     names = _union(runs, _outputs)
-    return _plot_lines(runs, out, "Outputs and references", names, lambda r, n: [
-        ("", r.column(f"y_{n}"), {"lw": 1.2}, False),
-        ("ref", r.column(f"ref_{n}"), {"lw": 1.0, "ls": "--", "alpha": 0.8}, True)]) if names else None
+    if not names:
+        return None
+    r0 = runs[0]
+    return _lines(runs, "Outputs y and references r (dashed)", [
+        (_with_unit(tex(n), unit_of(r0, f"y_{n}", n)), lambda r, n=n: [
+            (tex(n), r.column(f"y_{n}"), {"lw": 1.2}, False),
+            (related("r", n), r.column(f"ref_{n}"),
+             {"lw": 1.0, "ls": "--", "alpha": 0.8}, True)]) for n in names])
 
 
-def plot_errors(runs: Sequence[Run], out: Path) -> Path | None:
+def fig_errors(runs: Sequence[Run]) -> Figure | None:
     names = _union(runs, _outputs)
-    return _plot_lines(runs, out, "Tracking errors e = y - ref", [f"e_{n}" for n in names], lambda r, n: [
-        ("", r.column(f"y_{n[2:]}") - r.column(f"ref_{n[2:]}"), {"lw": 1.2}, False)]) if names else None
+    if not names:
+        return None
+    r0 = runs[0]
+    return _lines(runs, "Tracking errors e = y - r", [
+        (_with_unit(related("e", n), unit_of(r0, f"y_{n}", n)), lambda r, n=n: [
+            (related("e", n), r.column(f"y_{n}") - r.column(f"ref_{n}"), {"lw": 1.2}, False)]) for n in names])
 
 
 def _cmd(r: Run, name: str) -> np.ndarray:
@@ -113,20 +265,27 @@ def _cmd(r: Run, name: str) -> np.ndarray:
     return np.full(len(u), np.nan) if np.allclose(cmd, u, equal_nan=True) else cmd
 
 
-def plot_controls(runs: Sequence[Run], out: Path) -> Path | None:
+def fig_controls(runs: Sequence[Run]) -> Figure | None:
     names = _union(runs, _inputs)
-    title = "Controls: applied, and commanded (dotted) where saturated"
-    return _plot_lines(runs, out, title, names, lambda r, n: [
-        ("cmd", _cmd(r, n), {"lw": 0.8, "ls": ":"}, False),
-        ("", r.column(f"u_{n}"), {"lw": 1.2}, False)]) if names else None
+    if not names:
+        return None
+    r0 = runs[0]
+    return _lines(runs, "Controls u applied, and commanded (dotted) where saturated", [
+        (_with_unit(tex(n), unit_of(r0, f"u_{n}", n)), lambda r, n=n: [
+            (f"{tex(n)} commanded", _cmd(r, n), {"lw": 0.8, "ls": ":"}, False),
+            (tex(n), r.column(f"u_{n}"), {"lw": 1.0}, False)]) for n in names])
 
 
-def plot_sigma(runs: Sequence[Run], out: Path) -> Path | None:
-    names = _union(runs, lambda r: [c for c in r.table.column_names if c.startswith("sigma")])
+def _sigma_names(r: Run) -> list[str]:
+    return [c for c in r.table.column_names if c.startswith("sigma")]
+
+
+def fig_sigma(runs: Sequence[Run]) -> Figure | None:
+    names = _union(runs, _sigma_names)
     if not _has_data(runs, names):
         return None
-    return _plot_lines(runs, out, "Sliding variables", names,
-                       lambda r, n: [("", r.column(n), {"lw": 1.2}, False)])
+    return _lines(runs, "Sliding variables", [
+        (tex(n), lambda r, n=n: [(tex(n), r.column(n), {"lw": 1.0}, False)]) for n in names])
 
 
 def _estimate(r: Run, name: str) -> np.ndarray:
@@ -145,64 +304,80 @@ def _dhat_names(runs: Sequence[Run]) -> list[str]:
     return _union(runs, lambda r: [c for c in r.table.column_names if c.startswith("dhat")])
 
 
-def plot_disturbance(runs: Sequence[Run], out: Path) -> Path | None:
-    """True disturbance ``w_i`` (dashed) against the estimates ``dhat<i>`` of the runs that estimate
-    ``w`` (``meta["controller"]["estimates"]`` starts with ``w``), paired by position."""
+def fig_disturbance(runs: Sequence[Run]) -> Figure | None:
+    """True disturbance ``w_i`` (dashed) against the estimates ``w-hat_i`` (the ``dhat<i>`` of the
+    runs that estimate ``w``: ``meta["controller"]["estimates"]`` starts with ``w``), by position."""
     ws = _union(runs, lambda r: r.names("w_"))
     dh = _dhat_names(runs)
     if not (_has_data(runs, [f"w_{w}" for w in ws]) or
             any(_estimates_w(r) and np.any(np.isfinite(_estimate(r, d))) for r in runs for d in dh)):
         return None
-    rows = [" / ".join(p for p in (f"w_{ws[i]}" if i < len(ws) else "", dh[i] if i < len(dh) else "") if p)
-            for i in range(max(len(ws), len(dh)))]
+    r0 = runs[0]
+    rows = []
+    for i in range(max(len(ws), len(dh))):
+        w = ws[i] if i < len(ws) else f"w{i + 1}"
+        label = _with_unit(" / ".join((tex(w), tex(w, hat=True))), unit_of(r0, f"w_{w}", w))
 
-    def series(r: Run, row: str) -> Series:
-        i = rows.index(row)
-        s: Series = []
-        if i < len(ws):
-            s.append((f"w_{ws[i]}", r.column(f"w_{ws[i]}"), {"lw": 1.0, "ls": "--"}, True))
-        if i < len(dh):  # every run gives the same series; NaN hides the ones that do not apply
-            s.append((dh[i], _estimate(r, dh[i]) if _estimates_w(r) else _nan_like(r), {"lw": 1.2}, False))
-        return s
+        def series(r: Run, i: int = i, w: str = w) -> Series:
+            s: Series = []
+            if i < len(ws):
+                s.append((tex(w), r.column(f"w_{w}"), {"lw": 1.0, "ls": "--"}, True))
+            if i < len(dh):  # every run gives the same series; NaN hides the ones that do not apply
+                s.append((tex(w, hat=True), _estimate(r, dh[i]) if _estimates_w(r) else _nan_like(r),
+                          {"lw": 1.2}, False))
+            return s
+        rows.append((label, series))
+    return _lines(runs, "Disturbances w (dashed) and their estimates", rows)
 
-    return _plot_lines(runs, out, "Disturbance w (dashed) and its estimates", rows, series)
 
-
-def plot_compensation(runs: Sequence[Run], out: Path) -> Path | None:
-    """The compensation ``dhat`` of runs whose estimate is not ``w`` itself (e.g. the RIC's
+def fig_compensation(runs: Sequence[Run]) -> Figure | None:
+    """The compensation ``d-hat`` of runs whose estimate is not ``w`` itself (e.g. the RIC's
     ``-eta sigma``, which cancels the lumped matched disturbance in input units)."""
     dh = _dhat_names(runs)
     others = [r for r in runs if not _estimates_w(r)]
     if not any(np.any(np.isfinite(_estimate(r, d))) for r in others for d in dh):
         return None
-    return _plot_lines(runs, out, "Disturbance compensation (input units)", dh,
-                       lambda r, n: [("", _nan_like(r) if _estimates_w(r) else _estimate(r, n), {"lw": 1.2}, False)])
+    return _lines(runs, "Disturbance compensation d-hat (input units)", [
+        (tex("d" + n[4:], hat=True), lambda r, n=n: [
+            (tex("d" + n[4:], hat=True), _nan_like(r) if _estimates_w(r) else _estimate(r, n), {"lw": 1.0}, False)])
+        for n in dh])
 
 
-def _nan_like(r: Run) -> np.ndarray:
-    return np.full(r.table.num_rows, np.nan)
-
-
-def plot_lateness(runs: Sequence[Run], out: Path) -> Path | None:
-    """Histogram of tick lateness in ms; only for runs that measured it (real-time loops)."""
-    data = [(r.label, r.column("lateness")) for r in runs]
-    data = [(lab, v[np.isfinite(v)] * 1e3) for lab, v in data if np.any(np.isfinite(v))]
+def fig_lateness(runs: Sequence[Run]) -> Figure | None:
+    """Histogram of tick lateness in ms; only for runs that measured it (real-time loops: finite
+    lateness), never for a simulation."""
+    cols = colours([controller_of(r) for r in runs])
+    data = [(r.label, r.column("lateness"), c) for r, c in zip(runs, cols)]
+    data = [(lab, v[np.isfinite(v)] * 1e3, c) for lab, v, c in data if np.any(np.isfinite(v))]
     if not data:
         return None
-    fig, axes = _grid(["ticks"], "Loop lateness")
+    fig, axes = _grid(1, "Loop lateness (real-time runs)")
     axes[0].set_xlabel("lateness [ms]")
-    for lab, v in data:
-        axes[0].hist(v, bins=50, alpha=0.5, label=lab)
+    axes[0].set_ylabel("ticks")
+    for lab, v, c in data:
+        axes[0].hist(v, bins=50, alpha=0.5, label=lab, color=c)
     axes[0].set_yscale("log")
-    return _save(fig, axes, out)
+    return _legend(fig, axes)
 
 
-#: file stem -> plot function; order is the report's order.
-PLOTS: dict[str, Callable[[Sequence[Run], Path], Path | None]] = {
-    "outputs": plot_outputs, "errors": plot_errors, "controls": plot_controls,
-    "sigma": plot_sigma, "disturbance": plot_disturbance, "compensation": plot_compensation,
-    "lateness": plot_lateness,
+#: file stem -> figure builder; order is the report's order.
+PLOTS: dict[str, Callable[[Sequence[Run]], Figure | None]] = {
+    "outputs": fig_outputs, "errors": fig_errors, "controls": fig_controls,
+    "sigma": fig_sigma, "disturbance": fig_disturbance, "compensation": fig_compensation,
+    "lateness": fig_lateness,
 }
+
+
+def build_figures(runs: Sequence[Run]) -> dict[str, Figure]:
+    """Every figure that applies to ``runs``, by file stem, in :data:`PLOTS` order."""
+    figs = {name: f(runs) for name, f in PLOTS.items()}
+    return {name: fig for name, fig in figs.items() if fig is not None}
+
+
+def save(fig: Figure, path: Path) -> Path:
+    """Write ``fig`` as PNG (no version stamp: the same data give the same bytes)."""
+    fig.savefig(path, format="png", metadata={"Software": None})
+    return path
 
 
 def plot_runs(runs: Sequence[Run], out_dir: str | Path) -> list[Path]:
@@ -223,5 +398,4 @@ def plot_runs(runs: Sequence[Run], out_dir: str | Path) -> list[Path]:
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    written = [f(runs, out_dir / f"{name}.png") for name, f in PLOTS.items()]
-    return [p for p in written if p is not None]
+    return [save(fig, out_dir / f"{name}.png") for name, fig in build_figures(runs).items()]
