@@ -112,3 +112,50 @@ def test_from_a_file_that_is_not_a_log(cli, tmp_path: Path) -> None:  # type: ig
     res = cli("run", "--from", str(bad), "--no-status", "--out", str(tmp_path / "o"))
     assert res.exit_code == 2 and "not a readable Parquet log" in res.stderr
     assert math.isfinite(1.0)
+
+
+RUN_SCRIPT = """
+import sys
+from smric_cli.cli import main
+main.COMMANDS.setdefault("run", "smric_cli.cli.run:run")
+main.SUMMARIES.setdefault("run", "run")
+main.cli(sys.argv[1:])
+"""
+
+
+@pytest.mark.parametrize(("sig", "code", "label"), [("SIGTERM", 143, "terminated"), ("SIGINT", 130, "interrupt")])
+def test_signal_stops_a_real_process_safely(tmp_path: Path, sig: str, code: int, label: str) -> None:
+    """A real `smric run` process: the signal stops it with the table's code, the log is finalised."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, "-c", RUN_SCRIPT, "run", "--plant", "example", "--duration", "60",
+                             "--no-status", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, cwd=Path(__file__).resolve().parents[1])
+    try:
+        assert proc.stderr is not None
+        first = proc.stderr.readline()  # printed once everything is built, just before the loop starts
+        assert first.startswith("run: "), first + proc.stderr.read()
+        journal = out / "ric-ismc.arrows"
+        deadline = time.monotonic() + 30
+        while not journal.exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        start = journal.stat().st_size  # the schema; it grows once the loop's rows are journaled
+        while journal.stat().st_size == start and time.monotonic() < deadline:
+            time.sleep(0.01)
+        os.kill(proc.pid, getattr(signal, sig))
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == code, err
+    assert f"stop: {label} (exit {code})" in err
+    log = out / "ric-ismc.parquet"
+    tab = pq.read_table(log)
+    assert tab.num_rows > 0 and not journal.exists()
+    meta = pq.read_schema(log).metadata[b"smric"]
+    assert f'"reason": "{label}"'.encode() in meta
