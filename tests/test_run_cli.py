@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -111,7 +110,6 @@ def test_from_a_file_that_is_not_a_log(cli, tmp_path: Path) -> None:  # type: ig
     bad.write_bytes(b"nope")
     res = cli("run", "--from", str(bad), "--no-status", "--out", str(tmp_path / "o"))
     assert res.exit_code == 2 and "not a readable Parquet log" in res.stderr
-    assert math.isfinite(1.0)
 
 
 RUN_SCRIPT = """
