@@ -12,9 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from drivers.base import TransportError
 from drivers.serial import SerialTransport
 from drivers.serial.bridge import CBridgeDevice
 from drivers.serial.cbuild import CBuildError, build, cache_dir
+from drivers.serial.device import FaultConfig
 from drivers.serial.vectors import c_test_input
 
 WAIT = 10.0
@@ -97,7 +99,8 @@ def test_host_talks_to_the_c_device_behind_a_pty(tmp_path: Path) -> None:
             assert dev.period == pytest.approx(0.001) and dev.watchdog == pytest.approx(0.1)
             last = [c for c in plant.commands if c.seq][-1]
             assert last.u == pytest.approx((0.39, 0.03, -1.0), abs=1e-4)
-            assert tr.counters["crc_errors"] == 0 and tr.counters["stale_seq"] == 0
+            assert all(tr.counters[k] == 0 for k in ("crc_errors", "bad_cobs", "bad_length", "stale_seq",
+                                                     "repeated_seq", "skipped_seq"))
         # no more commands: the C device's watchdog zeroes the outputs on its own
         deadline = time.monotonic() + WAIT
         while time.monotonic() < deadline and not (plant.commands and plant.commands[-1].safe):
@@ -112,7 +115,8 @@ def test_host_talks_to_the_c_device_behind_a_pty(tmp_path: Path) -> None:
 
 def test_c_device_faults_are_counted_by_the_host(tmp_path: Path) -> None:
     link = tmp_path / "ttyFAULT"
-    dev = CBridgeDevice(link, corrupt=0.2, duplicate=0.2, drop=0.1, seed=7)
+    dev = CBridgeDevice(link, faults=FaultConfig(corrupt=0.2, duplicate=0.2, drop=0.1, delay=0.05,
+                                                 delay_s=0.0, seed=7))
     plant = Plant(dev, samples_per_cmd=3)
     plant.start()
     try:
@@ -139,3 +143,30 @@ def test_c_device_faults_are_counted_by_the_host(tmp_path: Path) -> None:
         plant.stop.set()
         plant.join(5)
         dev.close()
+
+
+def test_killed_c_device_is_a_clear_error_and_a_safe_stop(tmp_path: Path) -> None:
+    link = tmp_path / "ttyPULL"
+    dev = CBridgeDevice(link, faults=FaultConfig(disconnect_at=1e9))
+    plant = Plant(dev)
+    plant.start()
+    tr = SerialTransport()
+    tr.configure({"port": str(link)})
+    try:
+        tr.activate()
+        tr.write(np.array([0.25, 0.0, 0.0]))
+        _wait(tr, lambda s: s.raw[0] == 250)
+        dev.faults.disconnect_at = 0.0  # the cable is pulled: the bridge exits
+        plant.join(WAIT)
+        assert dev.disconnected
+        with pytest.raises(TransportError, match="device gone"):
+            deadline = time.monotonic() + WAIT
+            while time.monotonic() < deadline:
+                tr.read()
+                select.select([tr.link._ser.fileno()], [], [], 0.01)
+    finally:
+        tr.shutdown()  # never raises: the failed safe write is recorded
+        plant.stop.set()
+        dev.close()
+    assert tr.counters["safe_write_errors"] == 1  # the safe output could not reach a dead port
+    assert "device gone" in str(tr.last_error)

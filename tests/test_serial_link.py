@@ -102,7 +102,8 @@ def test_transport_exchange_with_python_device(pty: tuple[int, str]) -> None:
                 tr.write(np.array([k / 100, -0.03, 0.0]))
                 s = _wait(tr, lambda s: s.raw[0] == k * 10)
                 assert s.raw[1] == tr.link.tx_seq - 1  # the device echoes the command's seq
-            assert all(tr.counters[k] == 0 for k in ("crc_errors", "bad_length", "stale_seq", "repeated_seq"))
+            assert all(tr.counters[k] == 0 for k in ("crc_errors", "bad_length", "stale_seq", "repeated_seq",
+                                                     "skipped_seq"))
             assert tr.counters["samples"] >= 29
         assert tr.state is Lifecycle.FINALIZED
         assert _until(lambda: dt.commands[-1].u == (0.0, 0.0, 0.0))  # shutdown wrote the safe output
@@ -217,3 +218,67 @@ def test_socket_url_to_a_loopback_device() -> None:
         if "conn" in box:
             box["conn"].close()  # type: ignore[attr-defined]
         srv.close()
+
+
+def test_bad_frames_and_sequence_faults_are_counted_exactly(pty: tuple[int, str]) -> None:
+    from cobs import cobs
+
+    from drivers.serial.protocol import SampleMsg, encode, encode_raw
+
+    master, path = pty
+    dev = SerialDevice(master)
+    dt = DeviceThread(dev, master)
+    tr = _transport(path)
+    try:
+        tr.activate()
+        dt.stop.set()
+        dt.t.join(5)  # the test now writes the device's bytes itself
+        s0 = dev.proto.tx_seq
+        assert _until(lambda: (tr.read(), tr.link.tracker.last == (s0 - 1) & 0xFFFF)[1])
+        before = dict(tr.counters)
+
+        def sample(theta: int, seq: int) -> bytes:
+            return encode(SampleMsg(theta, 0, 0, 0, 1), seq & 0xFFFF)
+
+        bad_crc = bytearray(sample(99, s0 + 9))
+        bad_crc[3] ^= 0x40
+        short = cobs.encode(encode_raw(5, s0 + 9, b"\x01\x02\x03")) + b"\0"
+        stream = (sample(1, s0) + sample(2, s0 + 1) + sample(3, s0 - 5) + sample(4, s0 + 1)
+                  + bytes(bad_crc) + short + b"\x07\x07\x07\0" + sample(5, s0 + 4))
+        os.write(master, stream)
+        got: list[float] = []
+
+        def read_until_5() -> bool:
+            s = tr.read()
+            if s.fresh:
+                got.append(s.raw[0])
+            return bool(got) and got[-1] == 5
+
+        assert _until(read_until_5)
+        delta = {k: tr.counters[k] - before.get(k, 0) for k in tr.counters}
+        assert delta["stale_seq"] == 1 and delta["repeated_seq"] == 1
+        assert delta["skipped_seq"] == 1 and delta["lost_frames"] == 2
+        assert delta["crc_errors"] == 1 and delta["bad_length"] == 1 and delta["bad_cobs"] == 1
+        assert 3 not in got and 4 not in got  # stale and repeated samples never reach the loop
+    finally:
+        tr.shutdown()
+        dev.close()
+
+
+def test_frozen_sensor_repeats_the_last_counts() -> None:
+    from drivers.serial.protocol import FrameDecoder
+
+    now = [0.0]
+    master, slave, _ = open_pty()
+    try:
+        dev = SerialDevice(master, faults=FaultConfig(freeze_at=1.0), clock=lambda: now[0])
+        dev.proto.state = 2  # RUNNING: streaming without a host for this unit check
+        for t, theta in ((0.5, 10), (0.9, 11), (1.0, 12), (2.0, 13)):
+            now[0] = t
+            dev.send_sample(theta, -theta)
+        frames = FrameDecoder().feed(os.read(slave, 4096))
+        assert [(f.msg.theta, f.msg.psi) for f in frames] == [(10, -10), (11, -11), (11, -11), (11, -11)]
+        assert [f.seq for f in frames] == [0, 1, 2, 3]  # fresh frames, frozen values
+    finally:
+        os.close(slave)
+        dev.close()

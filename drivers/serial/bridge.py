@@ -14,10 +14,11 @@ import select
 import struct
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from drivers.serial.cbuild import build
-from drivers.serial.device import DeviceCommand
+from drivers.serial.device import DeviceCommand, FaultConfig
 from drivers.serial.protocol import DeviceState
 from smric_cli.errors import SmricError
 
@@ -43,19 +44,29 @@ class CBridgeDevice:
         Where the pty link appears (pass it to the host as the port).
     device_id, counts_per_rev, sample_rate_hz
         Reported in HELLO_ACK.
-    drop, corrupt, duplicate, seed
-        SAMPLE frame faults injected by the bridge.
+    faults
+        As for :class:`~drivers.serial.device.SerialDevice`: drop, corrupt, duplicate and delay
+        of SAMPLE frames are injected by the bridge (its own seeded RNG, so the pattern differs
+        from the Python device's for the same seed); sensor freeze and disconnect here.
     start_timeout
         Seconds to wait for the bridge's READY record.
+    clock
+        Monotonic clock [s]; device time (``freeze_at``, ``disconnect_at``) from construction.
     """
 
     def __init__(self, path: str | os.PathLike[str], *, device_id: int = 1, counts_per_rev: int = 4096,
-                 sample_rate_hz: int = 1000, drop: float = 0.0, corrupt: float = 0.0,
-                 duplicate: float = 0.0, seed: int = 1, start_timeout: float = 10.0) -> None:
+                 sample_rate_hz: int = 1000, faults: FaultConfig | None = None,
+                 start_timeout: float = 10.0, clock: Callable[[], float] = time.monotonic) -> None:
         self.path = str(path)
+        f = self.faults = faults or FaultConfig()
         exe = build("smric_serial_bridge")
         args = [str(exe), "-d", str(device_id), "-c", str(counts_per_rev), "-r", str(sample_rate_hz),
-                "-D", repr(drop), "-C", repr(corrupt), "-U", repr(duplicate), "-s", str(seed), self.path]
+                "-D", repr(f.drop), "-C", repr(f.corrupt), "-U", repr(f.duplicate), "-L", repr(f.delay),
+                "-T", repr(f.delay_s), "-s", str(f.seed), self.path]
+        self._clock = clock
+        self._t0 = clock()
+        self._frozen: tuple[int, int] | None = None
+        self._last_counts = (0, 0)
         self._proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0)
         assert self._proc.stdout is not None and self._proc.stdin is not None
         self._out = self._proc.stdout.fileno()
@@ -96,9 +107,19 @@ class CBridgeDevice:
                 self.period, self.watchdog = f0, f1
         del self._buf[:n]
 
+    def now(self) -> float:
+        """Device time [s] since construction."""
+        return self._clock() - self._t0
+
+    def _check_disconnect(self) -> bool:
+        if not self.disconnected and self.faults.disconnect_at is not None \
+                and self.now() >= self.faults.disconnect_at:
+            self.close()
+        return self.disconnected
+
     def poll(self) -> DeviceCommand | None:
         """The inputs to apply when they changed since the previous call, else None."""
-        if self.disconnected:
+        if self._check_disconnect():
             return None
         self._pump()
         cmd, self._cmd = self._cmd, None
@@ -106,8 +127,13 @@ class CBridgeDevice:
 
     def send_sample(self, theta: int, psi: int, status: int = 1) -> None:
         """Have the C device send one SAMPLE with these encoder counts."""
-        if self.disconnected:
+        if self._check_disconnect():
             return
+        if self.faults.freeze_at is not None and self.now() >= self.faults.freeze_at:
+            if self._frozen is None:
+                self._frozen = self._last_counts
+            theta, psi = self._frozen
+        self._last_counts = (int(theta), int(psi))
         try:
             self._in.write(SAMPLE_RECORD.pack(1, status & 0xFF, int(theta), int(psi)))
         except (BrokenPipeError, OSError):

@@ -39,7 +39,6 @@ from drivers.serial.protocol import (
     ErrorMsg,
     FrameDecoder,
     Heartbeat,
-    Hello,
     HelloAck,
     Message,
     MsgType,

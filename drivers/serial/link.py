@@ -25,10 +25,10 @@ from drivers.serial.protocol import (
     Configure,
     ErrorCode,
     ErrorMsg,
+    Frame,
     FrameDecoder,
     Heartbeat,
     Hello,
-    HelloAck,
     Message,
     MsgType,
     SampleMsg,
@@ -87,6 +87,7 @@ class SerialLink:
         self.counts: dict[str, int] = {"samples": 0, "commands_sent": 0, "heartbeats_sent": 0,
                                        "heartbeats_rx": 0, "device_errors": 0, "device_watchdog": 0}
         self._ser: serial.SerialBase | None = None
+        self._pending: list[Frame] = []  # frames read behind an awaited reply, for poll()
 
     # ------------------------------------------------------------------ port
     def open(self) -> None:
@@ -138,7 +139,11 @@ class SerialLink:
 
     # ------------------------------------------------------------------ session
     def _await(self, want: MsgType, resend: Message, timeout: float, what: str) -> Message:
-        """Send ``resend`` until a ``want`` frame or an ERROR arrives (waits in the port read)."""
+        """Send ``resend`` until a ``want`` frame or an ERROR arrives (waits in the port read).
+
+        Frames behind the awaited one in the same read are kept for :meth:`poll`; every frame
+        passes the sequence tracker (reset by HELLO_ACK), so no number is skipped unseen.
+        """
         assert self._ser is not None
         deadline = self.clock() + timeout
         next_send = 0.0
@@ -153,7 +158,15 @@ class SerialLink:
                 if now >= next_send:
                     self._send(resend)
                     next_send = now + _RETRY_S
-                for f in self.decoder.feed(self._recv()):
+                frames = self.decoder.feed(self._recv())
+                if self._pending:  # left behind by the previous await: they come first
+                    frames, self._pending = self._pending + frames, []
+                for i, f in enumerate(frames):
+                    if f.type == MsgType.HELLO_ACK:
+                        self.tracker.reset()
+                        self.tracker.accept(f.seq)
+                    elif not self.tracker.accept(f.seq):
+                        continue
                     if f.type == MsgType.ERROR:
                         self._on_error(f.msg)
                         if f.msg.code == ErrorCode.VERSION:
@@ -165,14 +178,10 @@ class SerialLink:
                             raise TransportConfigError(
                                 f"serial port {self.url!r}: device refused the {field} in {resend}")
                     elif f.type == want:
-                        return f.msg if want != MsgType.HELLO_ACK else self._on_ack(f)
+                        self._pending = frames[i + 1:]
+                        return f.msg
         finally:
             self._ser.timeout = 0
-
-    def _on_ack(self, f) -> HelloAck:  # noqa: ANN001 - a Frame
-        self.tracker.reset()
-        self.tracker.accept(f.seq)
-        return f.msg
 
     def handshake(self, timeout: float = 1.0) -> DeviceInfo:
         """HELLO until HELLO_ACK (resent every 0.2 s).
@@ -210,13 +219,16 @@ class SerialLink:
     def poll(self) -> SampleMsg | None:
         """Take what has arrived (non-blocking); the newest new SAMPLE or None."""
         data = self._recv()
-        if not data:
+        if not data and not self._pending:
             return None
         newest: SampleMsg | None = None
         now = self.clock()
         self.last_rx = now
-        for f in self.decoder.feed(data):
-            if f.type == MsgType.HELLO_ACK or not self.tracker.accept(f.seq):
+        frames = self.decoder.feed(data)
+        if self._pending:
+            frames, self._pending = self._pending + frames, []
+        for f in frames:
+            if not self.tracker.accept(f.seq):
                 continue  # stale or repeated: counted by the tracker
             t = f.type
             if t == MsgType.SAMPLE:

@@ -2,7 +2,7 @@
  * smric_serial_bridge: the C reference device behind a pty, for the plant emulator.
  *
  *   smric_serial_bridge [-d device_id] [-c counts_per_rev] [-r sample_rate_hz]
- *                       [-D drop] [-C corrupt] [-U duplicate] [-s seed] PATH
+ *                       [-D drop] [-C corrupt] [-U duplicate] [-L delay] [-T delay_s] [-s seed] PATH
  *
  * PATH: if it is an existing terminal device it is opened as the port; otherwise the bridge
  * creates a pty (posix_openpt), puts it in raw mode and makes PATH a symlink to its slave, which
@@ -17,7 +17,8 @@
  *     kind 1 SAMPLE  send a SAMPLE with these encoder counts and status byte
  *     kind 2 CLOSE   close the port and exit (a pulled cable); EOF on stdin does the same
  *
- * Faults (-D, -C, -U: probabilities per SAMPLE frame; -s seed): drop, flip one bit, send twice.
+ * Faults (-D, -C, -U, -L: probabilities per SAMPLE frame; -s seed): drop, flip one bit, send
+ * twice, hold back by -T seconds (default 0.005; it then arrives late and out of order).
  * POSIX calls live here only; smric_proto.c has none.
  */
 #define _XOPEN_SOURCE 600
@@ -44,6 +45,12 @@ static double rnd(void) /* xorshift32, uniform in [0, 1) */
     return (double)rng_state / 4294967296.0;
 }
 
+/* Held-back frames for the delay fault (a full ring drops the frame instead). */
+#define DELAY_SLOTS 64
+static uint8_t delayed[DELAY_SLOTS][SMRIC_MAX_WIRE];
+static size_t delayed_len[DELAY_SLOTS];
+static uint32_t delayed_due[DELAY_SLOTS];
+
 static uint32_t now_us(const struct timespec *t0)
 {
     struct timespec t;
@@ -62,6 +69,28 @@ static void port_write(int fd, const uint8_t *p, size_t n)
         p += k;
         n -= (size_t)k;
     }
+}
+
+static void hold(const uint8_t *p, size_t n, uint32_t due)
+{
+    int i;
+    for (i = 0; i < DELAY_SLOTS; i++)
+        if (delayed_len[i] == 0) {
+            memcpy(delayed[i], p, n);
+            delayed_len[i] = n;
+            delayed_due[i] = due;
+            return;
+        }
+}
+
+static void release_due(int fd, uint32_t t)
+{
+    int i;
+    for (i = 0; i < DELAY_SLOTS; i++)
+        if (delayed_len[i] && (int32_t)(t - delayed_due[i]) >= 0) {
+            port_write(fd, delayed[i], delayed_len[i]);
+            delayed_len[i] = 0;
+        }
 }
 
 static int write_all(int fd, const uint8_t *p, size_t n)
@@ -113,7 +142,7 @@ int main(int argc, char **argv)
     static uint8_t out[2048], in[256];
     uint8_t rec[12];
     size_t rec_n = 0;
-    double p_drop = 0, p_corrupt = 0, p_dup = 0;
+    double p_drop = 0, p_corrupt = 0, p_dup = 0, p_delay = 0, delay_s = 0.005;
     unsigned long device_id = 1, cpr = 4096, rate = 1000;
     const char *path;
     int opt, fd, slave = -1, linked = 0;
@@ -124,7 +153,7 @@ int main(int argc, char **argv)
     int16_t last_q[3] = {0, 0, 0};
     uint8_t last_state = 0xFF;
 
-    while ((opt = getopt(argc, argv, "d:c:r:D:C:U:s:")) != -1) {
+    while ((opt = getopt(argc, argv, "d:c:r:D:C:U:L:T:s:")) != -1) {
         switch (opt) {
         case 'd': device_id = strtoul(optarg, NULL, 0); break;
         case 'c': cpr = strtoul(optarg, NULL, 0); break;
@@ -132,9 +161,11 @@ int main(int argc, char **argv)
         case 'D': p_drop = atof(optarg); break;
         case 'C': p_corrupt = atof(optarg); break;
         case 'U': p_dup = atof(optarg); break;
+        case 'L': p_delay = atof(optarg); break;
+        case 'T': delay_s = atof(optarg); break;
         case 's': rng_state = (uint32_t)strtoul(optarg, NULL, 0) | 1u; break;
         default:
-            fprintf(stderr, "usage: %s [-d id] [-c counts_per_rev] [-r rate_hz] [-D p] [-C p] [-U p] [-s seed] PATH\n",
+            fprintf(stderr, "usage: %s [-d id] [-c counts_per_rev] [-r rate_hz] [-D p] [-C p] [-U p] [-L p] [-T s] [-s seed] PATH\n",
                     argv[0]);
             return 2;
         }
@@ -193,6 +224,7 @@ int main(int argc, char **argv)
             next_hb = t + SMRIC_HEARTBEAT_INTERVAL_US;
         }
         if (n) port_write(fd, out, n);
+        release_due(fd, t);
 
         if (dev.period_us != last_period || dev.watchdog_ms != last_wd) {
             last_period = dev.period_us;
@@ -224,8 +256,12 @@ int main(int argc, char **argv)
                     if (n && !(p_drop > 0 && rnd() < p_drop)) {
                         if (p_corrupt > 0 && rnd() < p_corrupt)
                             out[(size_t)(rnd() * (double)(n - 1))] ^= (uint8_t)(1u << (unsigned)(rnd() * 8.0));
-                        port_write(fd, out, n);
-                        if (p_dup > 0 && rnd() < p_dup) port_write(fd, out, n);
+                        if (p_delay > 0 && rnd() < p_delay) {
+                            hold(out, n, now_us(&t0) + (uint32_t)(delay_s * 1e6));
+                        } else {
+                            port_write(fd, out, n);
+                            if (p_dup > 0 && rnd() < p_dup) port_write(fd, out, n);
+                        }
                     }
                 }
             }
