@@ -136,6 +136,24 @@ class SimTransport(Transport):
     def _shutdown(self) -> None:
         self._stepper = None
 
+    def cost_estimate(self, ticks: int = 50) -> float:
+        """Median wall time of one plant period (advance and sample) [s]; the plant is reset after.
+
+        For the loop's check that a rate can be kept, before a run (not while active).
+        """
+        import time
+
+        st = self._stepper
+        zeros = np.zeros(len(self.input_names))
+        times = np.empty(ticks)
+        for i in range(ticks):
+            t0 = time.perf_counter()
+            st.advance(zeros)
+            st.raw()
+            times[i] = time.perf_counter() - t0
+        st.reset()
+        return float(np.median(times))
+
     # ------------------------------------------------------------------ truth (simulator only)
     @property
     def x(self) -> np.ndarray:

@@ -78,6 +78,8 @@ def test_envelope_stop_exit_code(cli, tmp_path: Path) -> None:  # type: ignore[n
     (["--rate", "nan"], "--rate: must be finite"),
     (["--rate", "inf"], "--rate: must be finite"),
     (["--rate", "1e9"], "faster than this loop can keep"),
+    (["--speed", "1000"], "faster than this loop can keep here"),
+    (["--rate", "19000"], "faster than this loop can keep here"),
     (["--duration", "0"], "--duration: must be a positive"),
     (["--duration", "-1"], "--duration: must be a positive"),
     (["--speed", "0"], "--speed: must be > 0"),

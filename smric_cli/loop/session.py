@@ -196,7 +196,7 @@ def prepare(run: Run, sections: Mapping[str, Any], transport_name: str, *, out: 
     if not lockstep and ls.speed != 1.0 and transport_name != "sim":
         raise ConfigError("--speed other than 1 runs only on the sim transport", "--speed")
     ctl = Controller(plant, law, sensor, ls.period, sc.substeps)
-    warm_up(ctl, len(sensor.raw_names), 3 * len(plant.outputs))
+    t_step = warm_up(ctl, len(sensor.raw_names), 3 * len(plant.outputs))
     period = ctl.nominal_dt  # exactly the simulation's period (bit-identical lockstep)
     n_ticks = ls.n_ticks
     clock = clock or MonotonicClock(spin=rt_settings.spin)
@@ -208,6 +208,10 @@ def prepare(run: Run, sections: Mapping[str, Any], transport_name: str, *, out: 
     transport: Transport = cls()
     transport.configure(settings)
     try:
+        if not lockstep:
+            _check_rate(ls, t_step + getattr(transport, "cost_estimate", lambda: 0.0)(),
+                        "--rate" if rate is not None else "--speed" if speed is not None else f"{origin}:loop",
+                        rt_settings)
         if transport.input_names != tuple(plant.inputs):
             raise TransportError(f"transport {transport_name!r} carries inputs {transport.input_names}, "
                                  f"the plant has {plant.inputs}")
@@ -251,22 +255,59 @@ def prepare(run: Run, sections: Mapping[str, Any], transport_name: str, *, out: 
                        rt=RtSession(rt_settings), log_path=path, meta=meta)
 
 
-def warm_up(ctl: Any, n_raw: int, n_ref: int) -> None:
-    """One throw-away tick, then reset: compiling the tick must not happen in the first period."""
-    ctl.step(0.0, ctl.nominal_dt, np.zeros(n_raw), np.zeros(n_ref))
+#: Per-tick cost of the runner itself (safety, row, hand-off) on top of the law and the transport [s].
+RUNNER_OVERHEAD = 10e-6
+
+
+def _check_rate(ls: LoopSettings, tick_cost: float, where: str, rt: RtSettings) -> None:
+    """A rate whose tick (wake-up, law, transport, runner) takes more than 80 % of the wall period cannot be kept.
+
+    The wake-up latency of ``time.sleep`` is the timer slack (50 us by default on Linux) plus about
+    10 us of scheduling; a spin tail takes it down to a few microseconds.
+    """
+    wall = ls.period / ls.speed
+    wake = 5e-6 if rt.spin > 0 else (rt.timer_slack_ns or 50_000) * 1e-9 + 10e-6
+    need = tick_cost + RUNNER_OVERHEAD + wake
+    if need > 0.8 * wall:
+        raise ConfigError(f"{1.0 / wall:.0f} ticks per wall second is faster than this loop can keep here: a tick "
+                          f"takes about {need * 1e6:.0f} us of the {wall * 1e6:.0f} us period; at most about "
+                          f"{0.8 / need:.0f} ticks/s", where)
+
+
+def warm_up(ctl: Any, n_raw: int, n_ref: int, ticks: int = 200) -> float:
+    """Throw-away ticks, then reset: compiling must not happen in the first period.
+
+    Returns the median wall time of one ``step`` [s] (after the first, which compiles).
+    """
+    raw, ref = np.zeros(n_raw), np.zeros(n_ref)
+    ctl.step(0.0, ctl.nominal_dt, raw, ref)
+    times = np.empty(ticks)
+    for i in range(ticks):
+        t0 = time.perf_counter()
+        ctl.step((i + 1) * ctl.nominal_dt, ctl.nominal_dt, raw, ref)
+        times[i] = time.perf_counter() - t0
     ctl.reset()
+    return float(np.median(times))
+
+
+#: Sim transport settings that are objects already recorded elsewhere in the metadata.
+_RECORDED_ELSEWHERE = ("plant", "law", "params", "x0", "disturbances", "sensor", "clock")
 
 
 def _plain(settings: Mapping[str, Any]) -> dict[str, Any]:
-    """Transport settings as the metadata can hold them (objects by name)."""
+    """Transport settings as the metadata can hold them (plain values; objects recorded elsewhere left out)."""
     out: dict[str, Any] = {}
     for k, v in settings.items():
-        if isinstance(v, (str, int, float, bool)) or v is None:
+        if k in _RECORDED_ELSEWHERE:
+            continue
+        if isinstance(v, float) and math.isinf(v):
+            out[k] = "max" if k == "speed" else str(v)
+        elif isinstance(v, (str, int, float, bool)) or v is None:
             out[k] = v
-        elif isinstance(v, np.ndarray):
-            out[k] = v.tolist()
+        elif isinstance(v, Mapping):
+            out[k] = _plain(v)
         elif isinstance(v, (list, tuple)) and all(isinstance(i, (str, int, float)) for i in v):
             out[k] = list(v)
         else:
-            out[k] = getattr(v, "name", type(v).__name__)
+            out[k] = type(v).__name__
     return out
