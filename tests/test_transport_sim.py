@@ -150,3 +150,19 @@ def test_period_jitter_stays_within_the_derived_tolerance(tmp_path: Path) -> Non
     assert np.all(np.abs(xc - resp.xc[:, :2]).max(axis=0) <= B)
     assert np.all(np.abs(u - resp.u).max(axis=0) <= 2 * sens * B)
     assert np.abs(u - resp.u).max() > 0  # and it is not trivially equal
+
+
+def test_log_that_cannot_be_finalised_is_a_log_stop(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from smric_cli.logs.journal import LogWriteError
+
+    run, sections = example_run(0.5)
+    rr = prepare(run, sections, "sim", out=tmp_path, speed="max", handle_signals=False, log_name="x")
+    real_close = rr.sink.close
+
+    def failing_close(meta: object = None) -> None:
+        real_close(meta)
+        raise LogWriteError("log x.parquet: cannot be written (No space left on device)")
+    monkeypatch.setattr(rr.sink, "close", failing_close)
+    result, _ = rr.execute()
+    assert result.reason is StopReason.LOG and result.exit_code == 9
+    assert "No space left" in result.detail and result.safe_output_written

@@ -160,8 +160,14 @@ class RealtimeRun:
         meta = {"rt": self.rt.as_metadata(), **result.as_metadata(),
                 "completed": result.reason is StopReason.END,
                 "message": "" if result.reason is StopReason.END else f"{result.reason.description}: {result.detail}"}
-        path = self.sink.close(meta)
-        return result, Path(path)
+        try:
+            path = Path(self.sink.close(meta))
+        except OSError as exc:  # the log could not be finalised: the run's own stop stays as it was
+            if result.reason is StopReason.END:
+                result.reason = StopReason.LOG
+            result.detail = f"{result.detail}; {exc}" if result.detail else str(exc)
+            path = Path(getattr(self.sink, "journal", self.log_path))
+        return result, path
 
 
 def prepare(run: Run, sections: Mapping[str, Any], transport_name: str, *, out: Path,
