@@ -11,12 +11,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from drivers.base import TransportError
 from drivers.serial import SerialTransport
 from drivers.serial.bridge import CBridgeDevice
 from drivers.serial.cbuild import CBuildError, build, cache_dir
 from drivers.serial.device import FaultConfig
+from drivers.serial.protocol import Command, ErrorMsg, FrameDecoder, Hello, SampleMsg, encode
 from drivers.serial.vectors import c_test_input
 
 WAIT = 10.0
@@ -39,6 +42,38 @@ def test_c_test_program_catches_a_wrong_byte() -> None:
     bad = c_test_input().replace(" 04010505040f", " 04010505040e", 1)
     r = subprocess.run([str(exe)], input=bad, capture_output=True, text=True, timeout=30)
     assert r.returncode == 1 and "FAIL" in r.stdout
+
+
+def _python_view(stream: bytes) -> str:
+    d = FrameDecoder()
+    frames = d.feed(stream)
+    body = "".join(f" {f.type}:{f.seq}:{f.msg.pack().hex()}" for f in frames)
+    c = d.counts()
+    return (f"S{body} | {c['frames']} {c['bad_cobs']} {c['bad_crc']} {c['bad_length']} "
+            f"{c['unknown_type']} {c['bad_version']}")
+
+
+_frames = st.one_of(
+    st.builds(Command, *(st.integers(-32768, 32767),) * 3),
+    st.builds(SampleMsg, st.integers(-(2**31), 2**31 - 1), st.integers(-(2**31), 2**31 - 1),
+              st.integers(0, 2**32 - 1), st.integers(0, 0xFFFF), st.integers(0, 255)),
+    st.builds(ErrorMsg, st.integers(0, 255), st.integers(0, 0xFFFF), st.binary(max_size=61)),
+    st.builds(Hello, st.integers(0, 255), st.integers(0, 2**32 - 1), st.binary(max_size=16)),
+).flatmap(lambda m: st.integers(0, 0xFFFF).map(lambda seq: encode(m, seq)))
+
+
+@given(st.lists(st.one_of(_frames, st.binary(max_size=80)), max_size=10),
+       st.lists(st.tuples(st.integers(0, 5000), st.integers(1, 255)), max_size=5))
+def test_c_and_python_decoders_agree_on_any_stream(parts: list[bytes], flips: list) -> None:
+    stream = bytearray(b"".join(parts))
+    for pos, x in flips:
+        if stream:
+            stream[pos % len(stream)] ^= x
+    exe = build("smric_vectors_test")
+    r = subprocess.run([str(exe)], input=f"S {bytes(stream).hex() or '-'}\n", capture_output=True,
+                       text=True, timeout=30)
+    c_view = r.stdout.splitlines()[0]
+    assert c_view == _python_view(bytes(stream))
 
 
 def test_build_cache_is_private_and_keyed_by_source_hash() -> None:

@@ -7,6 +7,10 @@
  *   R <wire hex> <counter>                 the decoder drops it and counts it in <counter>
  *   D <device_id> <counts_per_rev> <sample_rate_hz>  new device
  *   X <t_us> rx|sample|heartbeat|tick <arg|-> <tx hex|-> <state> <q1> <q2> <q3>
+ *   S <stream hex>                         decode an arbitrary stream and print what was accepted
+ *                                          and counted (for differential fuzzing against Python):
+ *                                          "S <frames> <bad_cobs> <bad_crc> <bad_length>
+ *                                           <unknown_type> <bad_version> [<type>:<seq>:<payload hex>]..."
  * Prints one line per failure and "ok <n>" at the end; exit status 1 on any failure.
  */
 #include <stdio.h>
@@ -183,6 +187,22 @@ int main(void)
             smric_device_output(&dev, q);
             check(q[0] == strtol(tok[6], NULL, 0) && q[1] == strtol(tok[7], NULL, 0) && q[2] == strtol(tok[8], NULL, 0),
                   lineno, "device output");
+        } else if (tok[0][0] == 'S' && nt == 2) {
+            smric_frame_t g;
+            smric_decoder_t dec;
+            size_t m = unhex(tok[1], b, sizeof b), i, k, j;
+            smric_decoder_init(&dec, SMRIC_PROTOCOL_VERSION);
+            printf("S");
+            for (i = 0; i < m; i++) {
+                if (smric_decoder_feed(&dec, b[i], &g)) {
+                    k = smric_pack_payload(&g, c);
+                    printf(" %u:%u:", (unsigned)g.type, (unsigned)g.seq);
+                    for (j = 0; j < k; j++) printf("%02x", c[j]);
+                }
+            }
+            printf(" | %lu %lu %lu %lu %lu %lu\n", (unsigned long)dec.frames, (unsigned long)dec.bad_cobs,
+                   (unsigned long)dec.bad_crc, (unsigned long)dec.bad_length, (unsigned long)dec.unknown_type,
+                   (unsigned long)dec.bad_version);
         } else {
             fail(lineno, "unparsable vector line");
         }
