@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import math
 import threading
+from typing import Any
 
 import numpy as np
 import pytest
 
-from drivers.emulator import (STATUS_POWER, STATUS_SENSOR_FAULT, STATUS_STOP_ELEVATION, PlantEmulator,
-                              SerialEndpoint, WireEndpoint)
+from drivers.emulator import (STATUS_POWER, STATUS_SENSOR_FAULT, STATUS_STOP_ELEVATION, CanEndpoint,
+                              PlantEmulator, SerialEndpoint, WireEndpoint)
 from smric_cli.loop.clock import FakeClock
 from smric_cli.loop.stop import StopReason
 
@@ -128,24 +129,39 @@ class CountsLaw:
         return self.u
 
 
-def test_closed_loop_over_a_pty_with_the_serial_wire() -> None:
-    """The real serial protocol both ways: emulator thread on a pty, the runner on the host side."""
-    serial_device = pytest.importorskip("drivers.serial.device")
+def _serial_wire() -> tuple[Any, Any]:
     from drivers.serial import SerialTransport
+    from drivers.serial.device import SerialDevice, open_pty
+
+    master, _slave, path = open_pty()
+    tr = SerialTransport()
+    tr.configure({"port": path, "period": P, "watchdog": 0.1})
+    return SerialEndpoint(SerialDevice(master, counts_per_rev=CPR, sample_rate_hz=100)), tr
+
+
+def _can_wire() -> tuple[Any, Any]:
+    from drivers.can import CanTransport, Ce150CanDevice, VirtualDevice
+
+    dev = Ce150CanDevice(VirtualDevice(channel="smric-test-emulator"), watchdog_s=0.1).start()
+    tr = CanTransport()
+    tr.configure({"interface": "virtual", "channel": "smric-test-emulator"})
+    return CanEndpoint(dev), tr
+
+
+@pytest.mark.parametrize("wire", [_serial_wire, _can_wire], ids=["serial-pty", "can-virtual"])
+def test_closed_loop_over_a_real_wire(wire: Any) -> None:
+    """The real wire protocol both ways: the emulator loop in a thread, the runner on the host side."""
     from smric_cli.loop.runner import Runner
     from smric_cli.loop.safety import Safety, safety_config
     from smric_cli.loop.scheduler import Scheduler
     from tests.test_loop_runner import ListSink, Layout
 
-    master, _slave, path = serial_device.open_pty()
+    endpoint, tr = wire()
     st = TinyStepper()
-    emu = PlantEmulator(st, SerialEndpoint(serial_device.SerialDevice(master, counts_per_rev=CPR, sample_rate_hz=100)),
-                        P, watchdog_s=0.1)
+    emu = PlantEmulator(st, endpoint, P, watchdog_s=0.1)
     th = threading.Thread(target=emu.run, daemon=True)
     th.start()
     try:
-        tr = SerialTransport()
-        tr.configure({"port": path, "period": P, "watchdog": 0.1})
         names = ("theta", "psi")
         cfg = safety_config({"watchdog_periods": 20}, inputs=("u1", "u2", "u3"), u_min=(-1, -1, -1),
                             u_max=(1, 1, 1), outputs=names, measurements=names, params={})
