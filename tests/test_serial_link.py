@@ -282,3 +282,26 @@ def test_frozen_sensor_repeats_the_last_counts() -> None:
     finally:
         os.close(slave)
         dev.close()
+
+
+def test_wire_errors_past_the_limit_stop_the_run(pty: tuple[int, str]) -> None:
+    master, path = pty
+    dt = DeviceThread(SerialDevice(master, faults=FaultConfig(corrupt=0.5, seed=1)), master, 2)
+    try:
+        tr = _transport(path, max_wire_errors=3)
+        tr.activate()
+        with pytest.raises(TransportError, match="wire errors .* exceed max_wire_errors=3"):
+            for k in range(1, 1000):
+                tr.write(np.array([k / 1000, 0.0, 0.0]))
+                _until(lambda: tr.read().fresh or tr.link.decoder.errors() > 0)
+        tr.shutdown()
+        assert _until(lambda: dt.commands[-1].u == (0.0, 0.0, 0.0))  # safe output after the stop
+    finally:
+        dt.close()
+
+
+def test_loop_url_opens_but_nobody_answers() -> None:
+    tr = _transport("loop://", handshake_timeout=0.1)
+    with pytest.raises(TransportTimeout, match="'loop://': no HELLO_ACK"):
+        tr.activate()  # the host hears its own HELLO, which a host ignores
+    tr.shutdown()

@@ -12,7 +12,12 @@ watchdog           0.1         device command watchdog [s]: no COMMAND -> all MU
 counts_per_rev     None        expected encoder resolution; a device reporting another fails
 handshake_timeout  1.0         seconds to wait for HELLO_ACK and the CONFIGURE echo
 heartbeat          0.1         host HEARTBEAT interval when no command is sent [s]
+max_wire_errors    None        stop (TransportError) once the wire counters below sum past it
 =================  ==========  =============================================================
+
+Wire counters: crc_errors, bad_cobs, bad_length, unknown_type, bad_version, stale_seq,
+repeated_seq, skipped_seq.  Below ``max_wire_errors`` they are counted and the frame dropped;
+past it the next ``read`` raises, naming the counts, and the loop stops with the safe output.
 
 ``raw`` = (theta_counts, psi_counts) as the device sends them.  Faults per read: FAULT_WIRE
 when the decoder or the sequence tracker counted anything new; FAULT_LIMIT when the status
@@ -36,6 +41,7 @@ from drivers.base import (
     Sample,
     Transport,
     TransportConfigError,
+    TransportError,
 )
 from drivers.serial.link import DEFAULT_BAUDRATE, DeviceInfo, SerialLink
 
@@ -80,6 +86,8 @@ class SerialTransport(Transport):
         self.watchdog = _number(settings, "watchdog", 0.1, 1e-3, 60.0)
         self.handshake_timeout = _number(settings, "handshake_timeout", 1.0, 0.01, 60.0)
         self.heartbeat = _number(settings, "heartbeat", 0.1, 1e-3, 10.0)
+        lim = settings.get("max_wire_errors")
+        self.max_wire_errors = None if lim is None else int(_number(settings, "max_wire_errors", 0, 0, 2**62))
         cpr = settings.get("counts_per_rev")
         self.counts_per_rev = None if cpr is None else int(_number(settings, "counts_per_rev", 0, 1, 2**31))
         self.raw_names = ("theta_counts", "psi_counts")
@@ -125,6 +133,11 @@ class SerialTransport(Transport):
         if wire != self._wire_seen:
             self._wire_seen = wire
             sample.faults |= FAULT_WIRE
+            if self.max_wire_errors is not None and wire > self.max_wire_errors:
+                self.counters.update(c)
+                detail = ", ".join(f"{k}={c[k]}" for k in _WIRE_KEYS if c[k])
+                raise TransportError(f"serial port {self.port!r}: {wire} wire errors ({detail}) exceed "
+                                     f"max_wire_errors={self.max_wire_errors}")
         if c["device_watchdog"] != self._wd_seen:
             self._wd_seen = c["device_watchdog"]
             sample.faults |= FAULT_STALE
