@@ -25,6 +25,9 @@ class PlantCore:
     trig: "TrigSplit | None" = None
     #: ``constrain(x, p) -> x`` after every RK4 step: mechanical stops as inelastic impacts (optional).
     constrain: Callable[..., tuple[float, ...]] | None = None
+    #: ``flags(x, p) -> int``: non-zero where the state is somewhere it should not be (on a stop); counted
+    #: per plant by the Monte Carlo batch (optional).
+    flags: Callable[..., int] | None = None
 
 
 @dataclass(frozen=True)

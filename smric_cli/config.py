@@ -11,7 +11,10 @@ Layout of a run config (see ``configs/example.toml``)::
     [reference]    one signal spec per plant output
     [report]       onset, residual_from [s], settle_band, sigma_tol
     [monte_carlo]  n, uncertainty, seed, params (names to perturb; default all),
+                   ranges (name = [lo, hi]: drawn U(lo, hi) instead, e.g. Coulomb friction),
                    vector_math ("auto", true, false: the plants' sines from libmvec or libm)
+    [sensor]       kind ("ideal" | "encoders"), counts_per_rev, noise [rad], delay [ticks],
+                   differentiator ("filtered" | "ideal"), tau_d [s], seed (see smric_cli.sensors)
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from plants.base import Plant
 from smric_cli import registry
 from smric_cli.controllers.base import ControlLaw, ControllerSpec
 from smric_cli.errors import ConfigError, UnknownNameError
+from smric_cli.sensors import SensorModel, build_sensor
 from smric_cli.signals import parse_signal
 from smric_cli.sim.engine import Scenario
 from smric_cli.validate import number
@@ -37,7 +41,8 @@ _SECTIONS: dict[str, set[str] | None] = {
     "seed": None, "plant": {"name", "x0", "params"}, "controller": {"name", "period"},
     "controllers": None, "sim": {"duration", "substeps"}, "disturbance": None, "reference": None,
     "report": {"onset", "residual_from", "settle_band", "sigma_tol"},
-    "monte_carlo": {"n", "uncertainty", "seed", "params", "vector_math"}, "check": None, "description": None, "origin": None,
+    "monte_carlo": {"n", "uncertainty", "seed", "params", "ranges", "vector_math"}, "check": None,
+    "description": None, "origin": None, "sensor": None, "transport": None, "loop": None, "safety": None,
 }
 
 
@@ -104,9 +109,14 @@ def validate(cfg: dict[str, Any], origin: str) -> None:
             if extra:
                 raise ConfigError(f"unknown key(s) {', '.join(extra)}; known: {', '.join(sorted(allowed))}",
                                   f"{origin}:{section}")
-    for name, table in cfg.get("controllers", {}).items():
+    controllers = cfg.get("controllers", {})
+    if not isinstance(controllers, dict):
+        raise ConfigError("must be a table of controller tables", f"{origin}:controllers")
+    for name, table in controllers.items():
         if not isinstance(table, dict) or set(table) - {"gains", "options"}:
             raise ConfigError("a controller table holds only 'gains' and 'options'", f"{origin}:controllers.{name}")
+        if name not in registry.available("controllers"):  # a typo must not be ignored silently
+            raise UnknownNameError("controller", name, list(registry.available("controllers")))
 
 
 @dataclass(frozen=True)
@@ -118,6 +128,7 @@ class Run:
     scenario: Scenario
     report: dict[str, float]
     config: dict[str, Any]
+    sensor: SensorModel
 
 
 def load_plant(name: str) -> Plant:
@@ -177,11 +188,13 @@ def build_run(cfg: dict[str, Any], origin: str, controller: str | None = None) -
     report = {k: number(v, f"{origin}:report.{k}") for k, v in cfg.get("report", {}).items()}
     scenario = Scenario(duration=duration, period=period, substeps=substeps, disturbances=dist,
                         references=refs, x0=x0a, params=params)
+    sensor = build_sensor(plant, cfg.get("sensor"), where=f"{origin}:sensor")
     resolved = copy.deepcopy(cfg)
     resolved.setdefault("controller", {})["name"] = name
     resolved["controllers"] = {name: {"gains": dict(law.gains), "options": dict(law.options)}}
     resolved["origin"] = origin
-    return Run(plant=plant, law=law, scenario=scenario, report=report, config=resolved)
+    resolved["sensor"] = sensor.describe()
+    return Run(plant=plant, law=law, scenario=scenario, report=report, config=resolved, sensor=sensor)
 
 
 __all__ = ["Run", "apply_overrides", "build_run", "load_config", "shipped_configs", "validate", "UnknownNameError"]

@@ -4,7 +4,7 @@ A channel's spec is one of
 
 * a number: a constant;
 * a preset name: ``"paper"`` (the paper's profile of that channel, (2)-(3)), ``"zero"``;
-* a table with ``type`` = ``constant | step | ramp | sine | square | random | piecewise | sum``;
+* a table with ``type`` = ``constant | step | ramp | sine | square | smooth_square | random | piecewise | sum``;
 * a list of specs: their sum.
 
 Signals are evaluated over whole time grids with numpy (they depend on time only), together with
@@ -102,6 +102,43 @@ class Square(Signal):
 
 
 @dataclass(frozen=True)
+class SmoothSquare(Signal):
+    """A square wave between ``low`` and ``high`` whose edges are quintic (minimum-jerk) transitions.
+
+    ``initial`` until ``start`` (default: the middle), then a transition of ``rise`` seconds to
+    ``high`` at ``start``, to ``low`` at ``start + period/2``, to ``high`` at ``start + period``, ...
+    Each transition is ``a + (b - a) q(tau)``, ``q = 10 tau^3 - 15 tau^4 + 6 tau^5``,
+    ``tau = (t - t_n)/rise``: the first and second derivatives are continuous and exact (orders 1, 2).
+    """
+
+    low: float
+    high: float
+    period: float
+    rise: float
+    start: float = 0.0
+    initial: float = math.nan
+
+    def __call__(self, t: np.ndarray, order: int = 0) -> np.ndarray:
+        t = np.asarray(t, dtype=np.float64)
+        half = 0.5 * self.period
+        init = 0.5 * (self.low + self.high) if math.isnan(self.initial) else self.initial
+        n = np.floor((t - self.start) / half)
+        after = np.where(np.mod(n, 2) == 0, self.high, self.low)
+        before = np.where(n == 0, init, np.where(np.mod(n, 2) == 0, self.low, self.high))
+        tau = np.clip((t - self.start - n * half) / self.rise, 0.0, 1.0)
+        d = after - before
+        if order == 0:
+            q = tau ** 3 * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+            out = before + d * q
+        elif order == 1:
+            out = d * 30.0 * tau * tau * (1.0 - tau) ** 2 / self.rise
+        else:
+            out = d * 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / self.rise ** 2
+        pre = t < self.start
+        return np.where(pre, init if order == 0 else 0.0, out)
+
+
+@dataclass(frozen=True)
 class Random(Signal):
     """Seeded, bounded random levels held for ``interval`` seconds, uniform in ``[-bound, bound]``."""
 
@@ -168,6 +205,7 @@ _FIELDS: dict[str, tuple[type, tuple[str, ...], tuple[str, ...]]] = {
     "sine": (Sine, ("amplitude",), ("omega", "frequency", "phase", "offset")),
     "square": (Square, ("amplitude", "period"), ("duty", "offset")),
     "random": (Random, ("bound", "interval"), ("seed", "offset")),
+    "smooth_square": (SmoothSquare, ("low", "high", "period", "rise"), ("start", "initial")),
 }
 
 
@@ -231,9 +269,11 @@ def parse_signal(spec: Any, where: str, channel: str = "") -> Signal:
         if "omega" in args and "frequency" in args:
             raise ConfigError("give either omega (rad/s) or frequency (Hz), not both", where)
         args["omega"] = args.pop("omega", 2 * math.pi * args.pop("frequency", 1.0 / (2 * math.pi)))
-    for positive in ("period", "interval"):
+    for positive in ("period", "interval", "rise"):
         if positive in args and args[positive] <= 0:
             raise ConfigError(f"{positive} must be > 0, got {args[positive]}", f"{where}.{positive}")
+    if kind == "smooth_square" and args["rise"] > args["period"] / 2:
+        raise ConfigError(f"rise ({args['rise']} s) must fit in half a period ({args['period'] / 2} s)", f"{where}.rise")
     return cls(**args)
 
 

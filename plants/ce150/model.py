@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 
 from plants.base import Plant, PlantCore
-from plants.ce150.dynamics import TRIG_FUNCS, constrain_core, hover_state, measure_core, rhs_core, rhs_given, trig_args
+from plants.ce150.dynamics import (TRIG_FUNCS, constrain_core, hover_state, measure_core, rhs_core, rhs_given,
+                                   stop_flags, trig_args)
 from plants.ce150.params import NOMINAL, Params
 from smric_cli.kernels import TrigSplit
 
@@ -32,7 +33,7 @@ PLANT = Plant(
     safe_output=(0.0, 0.0, 0.0),
     core=PlantCore(rhs=rhs_core, measure=measure_core,
                    trig=TrigSplit(args=trig_args, funcs=TRIG_FUNCS, given=rhs_given),
-                   constrain=constrain_core),
+                   constrain=constrain_core, flags=stop_flags),
     # Incremental encoders on the two axes are the only sensors (4096 counts/rev).
     sensed=(0, 2),
     sensor={"kind": "encoders", "counts_per_rev": 4096},

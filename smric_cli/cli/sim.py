@@ -77,7 +77,7 @@ def sim(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], plant
 
 
 def _single(run: Run, out: Path) -> Path:
-    resp = simulate(run.plant, run.law, run.scenario)
+    resp = simulate(run.plant, run.law, run.scenario, sensor=run.sensor)
     path = write_run(resp, out / f"{run.law.name}.parquet", run.config, run.report)
     click.echo(f"log: {path}  ({len(resp.t)} ticks, {run.law.name} on {run.plant.name})")
     if not resp.completed:
@@ -92,7 +92,8 @@ def _mc_settings(mc: dict[str, Any]) -> dict[str, Any]:
     return {"n": int(number(mc.get("n", 0), "monte_carlo.n", nonneg=True, integer=True)),
             "uncertainty": number(mc.get("uncertainty", 0.3), "monte_carlo.uncertainty", nonneg=True, below_one=True),
             "seed": int(number(mc.get("seed", 0), "monte_carlo.seed", nonneg=True, integer=True)),
-            "params": mc.get("params"), "vector_math": check_vector_math(mc.get("vector_math", "auto"))}
+            "params": mc.get("params"), "ranges": mc.get("ranges") or {},
+            "vector_math": check_vector_math(mc.get("vector_math", "auto"))}
 
 
 def _monte_carlo(run: Run, mc: dict[str, Any], out: Path) -> Path:
@@ -100,12 +101,12 @@ def _monte_carlo(run: Run, mc: dict[str, Any], out: Path) -> Path:
     from smric_cli.sim.batch import perturb, simulate_batch
 
     n, unc = mc["n"], mc["uncertainty"]
-    params = perturb(run.plant, n, unc, mc["seed"], names=mc["params"])
+    params = perturb(run.plant, n, unc, mc["seed"], names=mc["params"], ranges=mc["ranges"])
     onset = run.report.get("onset", 0.0)
     with click.progressbar(length=n, label=f"Monte Carlo {run.law.name}", file=click.get_text_stream("stderr")) as bar:
         result = simulate_batch(run.plant, run.law, run.scenario, params, onset=onset,
                                 residual_from=run.report.get("residual_from", 8.0), progress=bar.update,
-                                vector_math=mc["vector_math"])
+                                vector_math=mc["vector_math"], sensor=run.sensor)
     meta = {"format": 1, "kind": "monte-carlo", "plant": {"name": run.plant.name, "outputs": list(run.plant.outputs)},
             "controller": {"name": run.law.name, "gains": run.law.gains},
             "monte_carlo": {"n": n, "uncertainty": unc, "seed": mc["seed"],

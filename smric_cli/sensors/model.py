@@ -142,7 +142,9 @@ def build_sensor(plant: "Plant", spec: Mapping[str, Any] | None = None, where: s
     ConfigError
         An unknown key or kind, a negative resolution, noise or delay, a non-positive ``tau_d``.
     """
-    spec = dict(plant.sensor if spec is None else spec)
+    if spec is not None and not isinstance(spec, Mapping):
+        raise ConfigError(f"must be a table, got {spec!r}", where)
+    spec = dict(plant.sensor if spec is None else {**plant.sensor, **spec})
     unknown = set(spec) - _KEYS
     if unknown:
         raise ConfigError(f"unknown key(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(_KEYS))}", where)
@@ -157,9 +159,7 @@ def build_sensor(plant: "Plant", spec: Mapping[str, Any] | None = None, where: s
     diff = spec.get("differentiator", "filtered")
     if diff not in DIFFERENTIATORS:
         raise ConfigError(f"{diff!r} is not one of {', '.join(DIFFERENTIATORS)}", f"{where}.differentiator")
-    tau_d = number(spec.get("tau_d", 0.01), f"{where}.tau_d", nonneg=True)
-    if tau_d <= 0:
-        raise ConfigError("must be a positive time constant [s], got 0", f"{where}.tau_d")
+    tau_d = number(spec.get("tau_d", 0.01), f"{where}.tau_d", positive=True)
     seed = spec.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigError(f"must be a non-negative integer, got {seed!r}", f"{where}.seed")

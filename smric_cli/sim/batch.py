@@ -33,6 +33,7 @@ from plants.base import Plant
 from smric_cli.kernels import HAVE_NUMBA
 from smric_cli.controllers.base import ControlLaw
 from smric_cli.errors import ConfigError
+from smric_cli.validate import number
 from smric_cli.sensors import SensorModel, build_sensor
 from smric_cli.sim import codegen
 
@@ -61,6 +62,16 @@ class BatchResult:
         ``max |e|`` over ``t >= onset`` and over ``t >= residual_from``.
     efinal
         ``|e|`` at the last tick computed.
+    rms
+        ``sqrt(ise / (t_end - onset))``: the RMS error over the window [output units].
+    sat_frac
+        Per input, the fraction of ticks from ``onset`` whose command was clipped by the limits.
+    tv_rate
+        Per input, the total variation of the applied input from ``onset``, per second (chattering).
+    flag_ticks
+        Ticks from ``onset`` where the plant's ``flags`` core was non-zero (CE 150: on a stop).
+    inputs
+        Input names (columns of ``sat_frac`` and ``tv_rate``).
     rows
         Ticks computed per plant (``n_rows`` when the run completed).
     finite
@@ -74,7 +85,7 @@ class BatchResult:
     compiled
         Whether the numba path ran.
     method
-        Which loop ran: ``"specialised"``, ``"generic"`` (compiled) or ``"python"``.
+        Which form of the loop ran: ``"compiled"`` or ``"python"``.
     vector_math
         Whether the declared sines and cosines came from libmvec (else from libm).
     """
@@ -96,8 +107,17 @@ class BatchResult:
     onset: float
     residual_from: float
     compiled: bool = True
-    method: str = "generic"
+    method: str = "compiled"
     vector_math: bool = False
+    inputs: tuple[str, ...] = ()
+    sat_frac: np.ndarray | None = None
+    tv_rate: np.ndarray | None = None
+    flag_ticks: np.ndarray | None = None
+    window: float = 0.0
+
+    @property
+    def rms(self) -> np.ndarray:
+        return np.sqrt(self.ise / self.window) if self.window > 0 else np.full_like(self.ise, np.nan)
 
     @property
     def finite(self) -> np.ndarray:
@@ -113,10 +133,16 @@ class BatchResult:
         cols: dict[str, np.ndarray] = {"run": np.arange(len(self), dtype=np.int64)}
         for j, name in enumerate(self.param_names):
             cols[name] = self.params[:, j]
-        for metric in ("iae", "ise", "emax", "eres", "efinal"):
+        for metric in ("iae", "ise", "rms", "emax", "eres", "efinal"):
             values = getattr(self, metric)
             for i, out in enumerate(self.outputs):
                 cols[f"{metric}_{out}"] = values[:, i]
+        for metric, values in (("sat", self.sat_frac), ("tv", self.tv_rate)):
+            if values is not None:
+                for i, name in enumerate(self.inputs):
+                    cols[f"{metric}_{name}"] = values[:, i]
+        if self.flag_ticks is not None:
+            cols["flag_ticks"] = self.flag_ticks
         cols["finite"] = self.finite
         cols["rows"] = self.rows
         for i, name in enumerate(self.states):
@@ -127,7 +153,7 @@ class BatchResult:
 
 
 def perturb(plant: Plant, n: int, uncertainty: float, seed: int = 0, names: Sequence[str] | None = None,
-            nominal_first: bool = True) -> np.ndarray:
+            nominal_first: bool = True, ranges: "dict[str, Sequence[float]] | None" = None) -> np.ndarray:
     """``n`` parameter vectors, each parameter scaled by ``1 + U(-uncertainty, uncertainty)``.
 
     Parameters
@@ -144,6 +170,10 @@ def perturb(plant: Plant, n: int, uncertainty: float, seed: int = 0, names: Sequ
         Parameters to perturb (default all); the others stay nominal.
     nominal_first
         Row 0 is the nominal plant (the others are drawn as if it were not).
+    ranges
+        ``name -> (lo, hi)``: these parameters are drawn from ``U(lo, hi)`` instead of scaled (for
+        terms that are zero nominally, such as Coulomb friction); drawn after the factors, in the
+        order given, from the same generator.
 
     Returns
     -------
@@ -165,14 +195,28 @@ def perturb(plant: Plant, n: int, uncertainty: float, seed: int = 0, names: Sequ
     if unknown:
         raise ConfigError(f"unknown parameter(s) {', '.join(unknown)}; known: {', '.join(keys)}",
                           "monte_carlo.params")
+    ranges = dict(ranges or {})
+    for key, span in ranges.items():
+        where = f"monte_carlo.ranges.{key}"
+        if key not in plant.params:
+            raise ConfigError(f"unknown parameter; known: {', '.join(keys)}", where)
+        if not isinstance(span, (list, tuple)) or len(span) != 2:
+            raise ConfigError(f"expected [lo, hi], got {span!r}", where)
+        lo, hi = (number(v, where) for v in span)
+        if lo > hi:
+            raise ConfigError(f"lo must not exceed hi, got [{lo}, {hi}]", where)
     nominal = plant.param_vector()
     rng = np.random.default_rng(seed)
     factors = 1.0 + rng.uniform(-uncertainty, uncertainty, size=(n, len(keys)))
-    mask = np.array([k in chosen for k in keys])
+    mask = np.array([k in chosen and k not in ranges for k in keys])
     factors[:, ~mask] = 1.0
     if nominal_first:
         factors[0] = 1.0
-    return np.ascontiguousarray(nominal * factors)
+    out = nominal * factors
+    for key, span in ranges.items():
+        drawn = rng.uniform(float(span[0]), float(span[1]), size=n)
+        out[1 if nominal_first else 0:, keys.index(key)] = drawn[1 if nominal_first else 0:]
+    return np.ascontiguousarray(out)
 
 
 def default_chunk(n_plants: int) -> int:
@@ -242,6 +286,10 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
     rows = np.zeros(B, dtype=np.int64)
     XF = np.zeros((B, nx))
     XCF = np.zeros((B, nxc))
+    nu = len(plant.inputs)
+    SAT = np.zeros((B, nu))
+    TV = np.zeros((B, nu))
+    FLG = np.zeros(B)
 
     which = choose_loop(plant, law, method)
     sensor = build_sensor(plant) if sensor is None else sensor
@@ -253,13 +301,16 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
     lo = np.array(plant.u_min, dtype=np.float64)
     hi = np.array(plant.u_max, dtype=np.float64)
     step = chunk if chunk and chunk > 0 else default_chunk(B)
+    t_ticks = np.arange(n_rows) * float(scenario.period)
+    n_win = int(np.count_nonzero(t_ticks >= onset))  # the ticks the window counts
+    window = float(max(0, np.count_nonzero(t_ticks[:-1] >= onset)) * scenario.period)  # what IAE/ISE integrate
     with np.errstate(all="ignore"):
         for a in range(0, B, step):
             s = slice(a, min(a + step, B))
             # Row slices of C arrays are C-contiguous views: the loops write the results in place.
             outs = (res["iae"][s], res["ise"][s], res["emax"][s], res["eres"][s], res["efinal"][s],
-                    rows[s], XF[s], XCF[s])
-            run(x0, P[s], law.record, sensor.params, wtab, rtab, ntab, scenario.substeps, h, float(scenario.period),
+                    rows[s], XF[s], XCF[s], SAT[s], TV[s], FLG[s])
+            run(x0, P[s], codegen.flatten(law.record), sensor.params, wtab, rtab, ntab, scenario.substeps, h, float(scenario.period),
                 needs_dx, lo, hi, float(onset), float(residual_from), vector, *outs)
             if progress is not None:
                 progress(s.stop - s.start)
@@ -267,7 +318,9 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
                        rows=rows, x_final=XF, xc_final=XCF, states=tuple(plant.states),
                        controller_states=tuple(law.states), n_rows=n_rows, onset=float(onset),
                        residual_from=float(residual_from), compiled=which == "compiled",
-                       method=which, vector_math=vector, **res)
+                       method=which, vector_math=vector, inputs=tuple(plant.inputs),
+                       sat_frac=SAT / max(1, n_win), tv_rate=TV / window if window > 0 else TV * np.nan,
+                       flag_ticks=FLG, window=window, **res)
 
 
 def check_vector_math(value: object) -> bool | str:

@@ -84,6 +84,36 @@ def _source_stamp(fns: list[Callable[..., Any]]) -> str:
     return h.hexdigest()[:16]
 
 
+def flatten(record: Any) -> tuple[Any, ...]:
+    """The scalars of a (possibly nested) record, depth first: what a parallel loop can take.
+
+    numba's parallel loops cannot take nested tuples as arguments, so ``batch`` takes the law's
+    record flattened and ``block`` rebuilds it (:func:`_rebuild`).
+    """
+    out: list[Any] = []
+    for v in record:
+        out.extend(flatten(v) if isinstance(v, tuple) else (v,))
+    return tuple(out)
+
+
+def _rebuild(record: Any, flat: str, imports: list[str], at: list[int]) -> str:
+    """Source that rebuilds ``record``'s type from the flat tuple named ``flat`` (see :func:`flatten`)."""
+    cls = type(record)
+    if cls is tuple or not hasattr(cls, "_fields"):
+        alias = ""
+    else:
+        alias = f"_REC{len(imports)}"
+        imports.append(f"from {cls.__module__} import {cls.__qualname__} as {alias}")
+    parts = []
+    for v in record:
+        if isinstance(v, tuple):
+            parts.append(_rebuild(v, flat, imports, at))
+        else:
+            parts.append(f"{flat}[{at[0]}]")
+            at[0] += 1
+    return f"{alias}({', '.join(parts)}{',' if not alias and len(parts) == 1 else ''})"
+
+
 def _ring(D: int, nraw: int, ind: str, rb: Callable[[str, str], str]) -> str:
     """Raw readings ``D`` ticks old (the first reading until then), through the ring buffer ``rb``."""
     if D == 0:
@@ -96,7 +126,7 @@ def _ring(D: int, nraw: int, ind: str, rb: Callable[[str, str], str]) -> str:
 
 
 def _block(plant: Plant, law: ControlLaw, sensor: SensorModel, s: Sizes, row_w: Callable[[str], str], ref_k: str,
-           fin: Callable[[str, int], str], prow: Callable[[str], str]) -> str:
+           fin: Callable[[str, int], str], prow: Callable[[str], str], rebuild: str) -> str:
     """Source of ``block``: ``LANES`` plants side by side, structure of arrays (a column per lane).
 
     Each lane runs exactly the sampled loop's operations in its order (the sensor, ``LAW_STEP``, the
@@ -163,11 +193,14 @@ def _block(plant: Plant, law: ControlLaw, sensor: SensorModel, s: Sizes, row_w: 
                               + [f"        v{fn}(CA[{i}], CV[{i}], vector)" for i, fn in enumerate(ltrig.funcs)])
         law_call = f"LAW_STEP_GIVEN(k, t, tc, m, ref, xc, g, u_lo, u_hi, {lane('CV', nla)})"
     ring = _ring(D, s.nraw, "            ", lambda r, i: f"RB[{r}, {i}, l]")
+    flags = (f"            MFLG[l] += 1.0 if peak and FLAGS(x, p) != 0 else 0.0"
+             if plant.core.flags is not None else "")
     rb_alloc = f"\n    RB = np.zeros(({D + 1}, {s.nraw}, LANES))" if D else ""
     return f"""@_jit
-def block(b0, x0, P, g, sp, wtab, rtab, ntab, substeps, h, period, needs_dx, u_lo, u_hi, onset, resid_from, vector,
-          IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF):
+def block(b0, x0, P, gf, sp, wtab, rtab, ntab, substeps, h, period, needs_dx, u_lo, u_hi, onset, resid_from, vector,
+          IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF, SAT, TV, FLG):
     # Plants b0 .. b0 + nb - 1 in lanes 0 .. nb - 1; spare lanes run a copy of plant b0, unreported.
+    g = {rebuild}
     n_rows = rtab.shape[0]
     nb = min(LANES, P.shape[0] - b0)
     tc = h * substeps
@@ -198,6 +231,10 @@ def block(b0, x0, P, g, sp, wtab, rtab, ntab, substeps, h, period, needs_dx, u_l
     MEMAX = np.zeros(({s.ny}, LANES))
     MERES = np.zeros(({s.ny}, LANES))
     MEFIN = np.full(({s.ny}, LANES), math.nan)
+    MSAT = np.zeros(({s.nu}, LANES))  # ticks with the input clipped, from onset
+    MTV = np.zeros(({s.nu}, LANES))  # total variation of the input, from onset
+    UP = np.zeros(({s.nu}, LANES))  # the previous tick's input
+    MFLG = np.zeros(LANES)  # ticks with the plant's flags set (e.g. on a mechanical stop), from onset
     running = LANES
     for k in range(n_rows):
         t = k * tc
@@ -207,12 +244,14 @@ def block(b0, x0, P, g, sp, wtab, rtab, ntab, substeps, h, period, needs_dx, u_l
         w = {row_w('3 * j0')}
         nz = {_tup("ntab[k, {i}]", s.nraw)}
         last = k == n_rows - 1
+        peak = t_log >= onset
         for l in range(LANES):  # pass 1: the sensor, the law's initial state (and the law's angles)
             if DONE[l] < n_rows:
                 continue
             p = {prow('PL[l]')}
             x = {lane('X', s.nx)}
             dx = RHS(t, x, {lane('U', s.nu)}, w, p) if needs_dx else {_tup("0.0", s.nx)}
+{flags}
             raw = SENSE_DEV(t, x, dx, p, nz, sp)
 {ring}
             m, ss = SENSE_HOST(k, raw, {lane('SS', s.nss)}, tc, sp)
@@ -232,10 +271,13 @@ def block(b0, x0, P, g, sp, wtab, rtab, ntab, substeps, h, period, needs_dx, u_l
                 running -= 1
                 continue
 {put("U", "u", s.nu, "            ")}
+            for i in range({s.nu}):
+                MSAT[i, l] += 1.0 if peak and ucmd[i] != u[i] else 0.0
+                MTV[i, l] += abs(u[i] - UP[i, l]) if peak and k > 0 else 0.0
+                UP[i, l] = u[i]
             if not last:
 {put("XC", "xc_next", s.nxc, "                ")}
         w_int = period if t_log >= onset and not last else 0.0  # left Riemann sum: the last tick holds for no time
-        peak = t_log >= onset
         resid = t_log >= resid_from
         for l in range(LANES):
             live = DONE[l] == n_rows
@@ -273,6 +315,10 @@ def block(b0, x0, P, g, sp, wtab, rtab, ntab, substeps, h, period, needs_dx, u_l
             ERES[b, i] = MERES[i, l]
             EFIN[b, i] = MEFIN[i, l]
         ROWS[b] = DONE[l]
+        FLG[b] = MFLG[l]
+        for i in range({s.nu}):
+            SAT[b, i] = MSAT[i, l]
+            TV[b, i] = MTV[i, l]
         ok = DONE[l] == n_rows  # a stopped plant has no final state (as the generic batch reports it)
         for i in range({s.nx}):
             XF[b, i] = X[i, l] if ok else math.nan
@@ -338,6 +384,8 @@ def render(plant: Plant, law: ControlLaw, sensor: SensorModel, sizes: Sizes, com
     named.append(("C_DERIV", lc.deriv) if lc.deriv is not None else ("C_UPDATE", lc.update))
     if pc.constrain is not None:
         named.append(("CONSTRAIN", pc.constrain))
+    if pc.flags is not None:
+        named.append(("FLAGS", pc.flags))
     splits = [("TRIG_ARGS", "RHS_GIVEN", pc.trig), ("LAW_TRIG_ARGS", "C_OUT_GIVEN", lc.trig)]
     for args_alias, given_alias, split in splits:
         if split is not None:
@@ -346,7 +394,8 @@ def render(plant: Plant, law: ControlLaw, sensor: SensorModel, sizes: Sizes, com
     nan = lambda n: _tup("math.nan", n)  # noqa: E731
     nans = {"RHS": nan(s.nx), "RHS_GIVEN": nan(s.nx), "CONSTRAIN": nan(s.nx), "MEASURE": nan(len(plant.measurements)),
             "C_INIT": nan(s.nxc), "C_DERIV": nan(s.nxc), "C_UPDATE": nan(s.nxc), "C_OUT": f"({nan(s.nu)}, {nan(s.nd)})",
-            "C_OUT_GIVEN": f"({nan(s.nu)}, {nan(s.nd)})", "TRIG_ARGS": "None", "LAW_TRIG_ARGS": "None"}
+            "C_OUT_GIVEN": f"({nan(s.nu)}, {nan(s.nd)})", "TRIG_ARGS": "None", "LAW_TRIG_ARGS": "None",
+            "FLAGS": "0"}
     for alias, fn in named:
         module, name = _target(fn)
         if compiled:
@@ -419,7 +468,7 @@ def {name}(k, t, dt, m, ref, xc, g, u_lo, u_hi{extra}):
     k1x, k1c = zaxpy("h2", "k1")
     k2x, k2c = zaxpy("h2", "k2")
     k3x, k3c = zaxpy("h", "k3")
-    block_src = _block(plant, law, sensor, s, row_w, ref_k, fin, prow)
+    block_src = _block(plant, law, sensor, s, row_w, ref_k, fin, prow, _rebuild(law.record, "gf", imports, [0]))
     given = ""
     if lc.trig is not None:
         given = "\n\n\n" + law_step("LAW_STEP_GIVEN", "C_OUT_GIVEN(t, m, ref, xc, g, trig)", ", trig")
@@ -591,11 +640,11 @@ def device(t, x_a, u_a, p, w_a, nz_a, sp, needs_dx, raw_out):
 
 
 @_pjit
-def batch(x0, P, g, sp, wtab, rtab, ntab, substeps, h, period, needs_dx, u_lo, u_hi, onset, resid_from, vector,
-          IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF):
+def batch(x0, P, gf, sp, wtab, rtab, ntab, substeps, h, period, needs_dx, u_lo, u_hi, onset, resid_from, vector,
+          IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF, SAT, TV, FLG):
     for blk in prange((P.shape[0] + LANES - 1) // LANES):
-        block(blk * LANES, x0, P, g, sp, wtab, rtab, ntab, substeps, h, period, needs_dx, u_lo, u_hi, onset,
-              resid_from, vector, IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF)
+        block(blk * LANES, x0, P, gf, sp, wtab, rtab, ntab, substeps, h, period, needs_dx, u_lo, u_hi, onset,
+              resid_from, vector, IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF, SAT, TV, FLG)
 '''
 
 
@@ -686,8 +735,7 @@ def sizes_of(plant: Plant, law: ControlLaw, sensor: SensorModel) -> Sizes:
 def _cores(plant: Plant, law: ControlLaw) -> list[Callable[..., Any]]:
     cores = [plant.core.rhs, plant.core.measure, law.core.init, law.core.output,
              law.core.deriv if law.core.deriv is not None else law.core.update]
-    if plant.core.constrain is not None:
-        cores.append(plant.core.constrain)
+    cores += [fn for fn in (plant.core.constrain, plant.core.flags) if fn is not None]
     for split in (plant.core.trig, law.core.trig):
         if split is not None:
             cores += [split.args, split.given]
