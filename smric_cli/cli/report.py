@@ -1,4 +1,16 @@
-"""``smric report RUN...``: metrics, plots and an HTML/Markdown report for one or more run logs."""
+"""``smric report RUN...``: metrics, plots and an HTML/Markdown report for run logs and Monte Carlo summaries.
+
+Where things go:
+
+* without ``--json``: into ``--out``, default ``report`` next to the first file; replacing an
+  earlier report there is said on stderr;
+* ``--json`` alone: the figures on stdout and nothing written (a report folder is never
+  overwritten behind the user's back); ``--json --out DIR`` also writes the files into DIR.
+
+The output folder is created and proved writable before any log is read.  Per-tick logs and
+Monte Carlo summaries (``*-mc.parquet``) may be given together (e.g. ``runs/x/*.parquet``): each
+kind gets its report, the Monte Carlo one as ``monte-carlo.html``/``.md`` beside the other.
+"""
 
 from __future__ import annotations
 
@@ -21,12 +33,29 @@ def _json_safe(v: Any) -> Any:
     return v
 
 
+def _split(paths: tuple[Path, ...]) -> tuple[list[Path], list[Path]]:
+    """(per-tick logs, Monte Carlo summaries); unreadable files stay with the logs, whose loader
+    reports them in one line."""
+    from smric_cli.errors import LogFileError
+    from smric_cli.logs.parquet import read_run
+    from smric_cli.reports.montecarlo import is_summary
+
+    logs, summaries = [], []
+    for p in paths:
+        try:
+            is_mc = is_summary(read_run(p)[1])
+        except LogFileError:
+            is_mc = False
+        (summaries if is_mc else logs).append(p)
+    return logs, summaries
+
+
 @click.command("report")
 @click.argument("runs", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Output folder [default: 'report' next to the first run].")
+@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=None,
+              help="Output folder [default: 'report' next to the first run; with --json: nothing written].")
 @click.option("--json", "as_json", is_flag=True,
-              help="Print the metrics as JSON on stdout (and nothing else there).")
+              help="Print the metrics as JSON on stdout (and nothing else there); writes files only with --out.")
 @click.option("--format", "fmt", type=click.Choice(["html", "md", "both"]), default="both",
               show_default=True, help="Report document(s) to write.")
 @click.option("--no-plots", is_flag=True, help="Skip the PNG plots.")
@@ -36,23 +65,49 @@ def _json_safe(v: Any) -> Any:
               help="Start of the residual-error window [s] [default: from the log, else 8].")
 def report(runs: tuple[Path, ...], out_dir: Path | None, as_json: bool, fmt: str, no_plots: bool,
            onset: float | None, residual_from: float | None) -> None:
-    """Report on one or more Parquet run logs: metrics table, PNG plots, HTML/Markdown.
+    """Report on Parquet run logs and Monte Carlo summaries: metrics, PNG plots, HTML/Markdown.
 
-    Several RUNS are compared side by side, one column (and one plot line) per run.
-    Metric definitions: see the smric_cli.reports.metrics module docstring.
+    Several RUNS are compared side by side, one column (and one plot line, in the controller's
+    colour) per run; several *-mc.parquet summaries side by side, plant by plant when they are
+    of the same plants.  Metric definitions: the smric_cli.reports.metrics module docstring.
     """
-    from smric_cli.reports.document import build_report, text_table  # numerics only when it runs
+    from smric_cli.reports.document import build_report, default_out, text_table
+    from smric_cli.reports.output import prepare_output_dir
+    from smric_cli.validate import number
 
-    # RUNS are not click.Path(exists=True): a bad file must be a LogFileError (one line, exit 2).
-    rep = build_report(runs, out_dir, formats=("html", "md") if fmt == "both" else (fmt,),
-                       plots=not no_plots, onset=onset, residual_from=residual_from)
+    onset = None if onset is None else number(onset, "--onset")
+    residual_from = None if residual_from is None else number(residual_from, "--residual-from")
+    write = out_dir is not None or not as_json
+    out = out_dir if out_dir is not None else default_out(runs)
+    where = "--out" if out_dir is not None else "the default report folder (next to the first run; give --out)"
+    if write:  # before any work: a folder that cannot be written fails now, not after the plots
+        prepare_output_dir(out, where)
+        if out_dir is None and any((out / f).exists() for f in ("report.html", "report.md", "monte-carlo.html")):
+            click.echo(f"note: replacing the report in {out} (give --out for another folder)", err=True)
+    logs, summaries = _split(runs)
+    formats = ("html", "md") if fmt == "both" else (fmt,)
+    payload: dict[str, Any] = {"runs": [], "written": []}
+    if logs:
+        rep = build_report(logs, out, formats=formats, plots=not no_plots, onset=onset, residual_from=residual_from,
+                           write=write, where=where)
+        payload["runs"] = [{"path": str(r.path), "label": r.label, "metrics": m} for r, m in zip(rep.runs, rep.metrics)]
+        payload["written"] += [str(p) for p in rep.written]
+        if not as_json:
+            click.echo(text_table([r.label for r in rep.runs], rep.metrics))
+    if summaries:
+        from smric_cli.reports import montecarlo
+
+        loaded = [montecarlo.load_summary(p) for p in summaries]
+        montecarlo.label_summaries(loaded)
+        payload.update(montecarlo.summary_json(loaded))
+        if write:
+            payload["written"] += [str(p) for p in montecarlo.monte_carlo_report(summaries, out, plots=not no_plots,
+                                                                                   formats=formats)]
+        if not as_json:
+            click.echo(("\n" if logs else "") + montecarlo.text_summary(loaded))
     if as_json:
-        payload = {"runs": [{"path": str(r.path), "label": r.label, "metrics": m}
-                            for r, m in zip(rep.runs, rep.metrics)],
-                   "written": [str(p) for p in rep.written]}
         click.echo(json.dumps(_json_safe(payload), indent=2))
         return
-    click.echo(text_table([r.label for r in rep.runs], rep.metrics))
     click.echo("")
-    for p in rep.written:
+    for p in payload["written"]:
         click.echo(f"wrote {p}")

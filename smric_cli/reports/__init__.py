@@ -70,7 +70,8 @@ def load_run(path: str | Path) -> Run:
     Raises
     ------
     LogFileError
-        The file is missing, a directory, not Parquet, or not a smric log; one line naming it.
+        The file is missing, a directory, not Parquet, not a smric log, or a log with no rows;
+        one line naming it.
     """
     path = Path(path)
     if not path.exists():
@@ -82,6 +83,9 @@ def load_run(path: str | Path) -> Run:
         raise LogFileError(f"{path}: a Monte Carlo summary (one row per plant), not a per-tick run log")
     if not isinstance(meta, dict) or "t" not in table.column_names:
         raise LogFileError(f"{path}: not a smric run log (no 't' column or bad metadata)")
+    if table.num_rows == 0:
+        raise LogFileError(f"{path}: a smric run log with no rows (the run stopped before its first tick): "
+                           "nothing to report")
     label = str((meta.get("controller") or {}).get("name") or path.stem)
     return Run(path=path, table=table, meta=meta, label=label)
 

@@ -16,10 +16,10 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from smric_cli.reports import Run, label_runs, load_run
-from smric_cli.reports.metrics import flatten, run_metrics
+from smric_cli.reports.metrics import INTEGRAL_RULE, flatten, run_metrics
 
 __all__ = ["fmt", "comparison_rows", "text_table", "render_html", "render_markdown", "write_documents",
-           "Report", "build_report", "write_reports"]
+           "Report", "build_report", "write_reports", "default_out", "FOOTNOTES"]
 
 CSS = """body{font-family:system-ui,sans-serif;margin:2em;max-width:75em}
 table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:.25em .6em}
@@ -35,10 +35,18 @@ def fmt(v: Any) -> str:
 
 
 def comparison_rows(metrics: Sequence[dict[str, Any]]) -> list[tuple[str, list[str]]]:
-    """``(metric, [cell per run])`` over the union of all runs' metric keys, first-seen order."""
+    """``(metric, [cell per run])`` over the union of all runs' metric keys, first-seen order.
+
+    Loop-timing rows are left out when no run measured its timing (a simulation has none).
+    """
     flats = [flatten(m) for m in metrics]
     keys = list(dict.fromkeys(k for f in flats for k in f))
-    return [(k, [fmt(f.get(k)) for f in flats]) for k in keys]
+    rows = [(k, [fmt(f.get(k)) for f in flats]) for k in keys]
+    return [(k, cells) for k, cells in rows if not (k.startswith("loop ") and set(cells) == {"n/a"})]
+
+
+#: Printed under every metrics table (the definitions the numbers follow).
+FOOTNOTES = (INTEGRAL_RULE, "Other definitions: the smric_cli.reports.metrics module docstring; settings per run below.")
 
 
 def text_table(labels: Sequence[str], metrics: Sequence[dict[str, Any]]) -> str:
@@ -48,7 +56,7 @@ def text_table(labels: Sequence[str], metrics: Sequence[dict[str, Any]]) -> str:
     widths = [max(len(r[1][j]) for r in rows) for j in range(len(labels))]
     lines = [r[0].ljust(w0) + "".join("  " + c.rjust(w) for c, w in zip(r[1], widths)) for r in rows]
     lines.insert(1, "-" * len(lines[0]))
-    return "\n".join(lines)
+    return "\n".join(lines + ["", FOOTNOTES[0]])
 
 
 def _meta_summary(run: Run) -> dict[str, Any]:
@@ -69,7 +77,7 @@ def render_html(runs: Sequence[Run], metrics: Sequence[dict[str, Any]], images: 
     parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{e(title)}</title>"
              f"<style>{CSS}</style></head><body><h1>{e(title)}</h1>",
              f"<h2>Metrics</h2><table><tr><th>metric</th>{head}</tr>{body}</table>",
-             "<p>Definitions: see <code>smric_cli.reports.metrics</code>; settings per run below.</p>"]
+             "".join(f"<p><small>{e(n)}</small></p>" for n in FOOTNOTES)]
     if images:
         parts.append("<h2>Plots</h2>")
     for p in images:
@@ -98,6 +106,7 @@ def render_markdown(runs: Sequence[Run], metrics: Sequence[dict[str, Any]], imag
              "| metric | " + " | ".join(_md_cell(r.label) for r in runs) + " |",
              "|---|" + "---:|" * len(runs)]
     lines += [f"| {_md_cell(k)} | " + " | ".join(cells) + " |" for k, cells in comparison_rows(metrics)]
+    lines += [""] + [f"*{_md_cell(n)}*  " for n in FOOTNOTES]
     if images:
         lines += ["", "## Plots", ""]
         lines += [f"![{Path(p).stem}]({Path(os.path.relpath(p, base)).as_posix()})\n" for p in images]
@@ -138,9 +147,15 @@ class Report:
         return self.images + self.documents
 
 
+def default_out(paths: Sequence[str | Path]) -> Path:
+    """The report folder when none is given: ``report`` next to the first log."""
+    return Path(paths[0]).parent / "report"
+
+
 def build_report(paths: Sequence[str | Path], out_dir: str | Path | None = None, *,
                  formats: Sequence[str] = ("html", "md"), plots: bool = True,
-                 onset: float | None = None, residual_from: float | None = None) -> Report:
+                 onset: float | None = None, residual_from: float | None = None,
+                 write: bool = True, where: str | None = None) -> Report:
     """Load run logs, compute metrics, write plots and documents.
 
     Parameters
@@ -148,23 +163,37 @@ def build_report(paths: Sequence[str | Path], out_dir: str | Path | None = None,
     paths
         One or more run logs; compared side by side in this order.
     out_dir
-        Output folder; default ``report`` next to the first log.
+        Output folder; default ``report`` next to the first log.  Created and proved writable
+        before any log is read.
     formats
         Any of ``"html"``, ``"md"``.
     plots
         Write the PNG plots (and embed/link them).
     onset, residual_from
         Override the logs' report settings.
+    write
+        ``False``: metrics only, nothing written (``smric report --json`` without ``--out``).
+    where
+        What named ``out_dir``, for errors (default ``"--out"``, or the default folder).
 
     Raises
     ------
     LogFileError
-        For the first path that is not a smric run log.
+        For the first path that is not a smric run log (or one with no rows).
+    OutputDirError
+        The output folder cannot be created or written.
     """
+    out = Path(out_dir) if out_dir is not None else default_out(paths)
+    if write:
+        from smric_cli.reports.output import prepare_output_dir
+
+        prepare_output_dir(out, where or ("--out" if out_dir is not None else
+                                          "the default report folder (next to the first run; give --out)"))
     runs = [load_run(p) for p in paths]
     label_runs(runs)
     metrics = [run_metrics(r.table, r.meta, onset=onset, residual_from=residual_from) for r in runs]
-    out = Path(out_dir) if out_dir is not None else runs[0].path.parent / "report"
+    if not write:
+        return Report(runs, metrics, [], [])
     images: list[Path] = []
     if plots:
         from smric_cli.reports.plots import plot_runs  # matplotlib only when plotting

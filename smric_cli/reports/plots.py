@@ -11,7 +11,7 @@ What a control engineer expects of them, and how it is done here:
   next free colour, in run order.
 * **Scaled to what matters** (:func:`limits`): the y range of an axis covers the bulk of every run
   (its 1st-99th percentiles, padded).  When the extremes lie far outside (the onset spikes of
-  ``u``, a diverging ``sigma``, one run that blew up), the axis is clipped to the bulk and says so
+  ``u``, the last ticks of a diverging ``sigma``), the axis is clipped to the bulk and says so
   in the figure ("clipped: ... off scale"), and the extremes are marked with arrows at the edge.
 * **Signals named as in the paper**, in mathtext: ``y_1``, ``r_1``, ``e_1``, ``u_1``, ``sigma_1``,
   ``w_1`` and its estimate ``w-hat_1``, a RIC's compensation ``d-hat_1``; with the unit in
@@ -117,20 +117,18 @@ def _with_unit(label: str, unit: str) -> str:
 def limits(series: Sequence[np.ndarray]) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
     """``(ylim, off_scale)`` for the values of one axis (one array per line).
 
-    ``ylim`` covers the 1st-99th percentiles of every line (lines whose bulk is over ten times the
-    typical line's are left out: they are the ones that blew up), padded by 8 %; ``None`` when the
-    full range is within :data:`CLIP_RATIO` times that, i.e. when nothing needs clipping.
-    ``off_scale`` is the full ``(min, max)`` when clipped.
+    ``ylim`` covers the 1st-99th percentiles of every line, padded by 8 %: a spike of a few ticks
+    (the onset of ``u``) or the last ticks of a run that blew up fall outside, a difference between
+    controllers (one error 100 times another's) does not.  ``None`` when the full range is within
+    :data:`CLIP_RATIO` times that, i.e. when nothing needs clipping.  ``off_scale`` is the full
+    ``(min, max)`` when clipped.
     """
     finite = [v[np.isfinite(v)] for v in series]
     finite = [v for v in finite if v.size]
     if not finite:
         return None, None
     bulk = np.array([np.percentile(v, [1, 99]) for v in finite])
-    spans = bulk[:, 1] - bulk[:, 0]
-    typical = float(np.median(spans))
-    keep = spans <= 10.0 * typical if typical > 0 else np.ones(len(spans), dtype=bool)
-    lo, hi = float(bulk[keep, 0].min()), float(bulk[keep, 1].max())
+    lo, hi = float(bulk[:, 0].min()), float(bulk[:, 1].max())
     full = (float(min(v.min() for v in finite)), float(max(v.max() for v in finite)))
     pad = 0.08 * (hi - lo) if hi > lo else max(1e-12, 0.08 * abs(hi))
     lo, hi = lo - pad, hi + pad
