@@ -276,7 +276,9 @@ def test_frozen_sensor_repeats_the_last_counts() -> None:
         for t, theta in ((0.5, 10), (0.9, 11), (1.0, 12), (2.0, 13)):
             now[0] = t
             dev.send_sample(theta, -theta)
-        frames = FrameDecoder().feed(os.read(slave, 4096))
+        dec, frames = FrameDecoder(), []
+        while len(frames) < 4 and select.select([slave], [], [], WAIT)[0]:
+            frames += dec.feed(os.read(slave, 4096))  # a pty may hand the bytes over in pieces
         assert [(f.msg.theta, f.msg.psi) for f in frames] == [(10, -10), (11, -11), (11, -11), (11, -11)]
         assert [f.seq for f in frames] == [0, 1, 2, 3]  # fresh frames, frozen values
     finally:
