@@ -27,7 +27,6 @@ or the device reported its watchdog tripped.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -44,6 +43,8 @@ from drivers.base import (
     TransportError,
 )
 from drivers.serial.link import DEFAULT_BAUDRATE, DeviceInfo, SerialLink
+from smric_cli.errors import ConfigError
+from smric_cli.validate import number
 
 __all__ = ["SerialTransport"]
 
@@ -51,14 +52,17 @@ _WIRE_KEYS = ("crc_errors", "bad_cobs", "bad_length", "unknown_type", "bad_versi
               "stale_seq", "repeated_seq", "skipped_seq")
 
 
-def _number(settings: Mapping[str, Any], key: str, default: float, lo: float, hi: float) -> float:
+def _number(settings: Mapping[str, Any], key: str, default: float, lo: float, hi: float,
+            integer: bool = False) -> float:
+    """Setting ``key`` checked by the project's number validator, then against [lo, hi]."""
     v = settings.get(key, default)
+    where = f"serial transport: {key}"
     try:
-        x = float(v)
-    except (TypeError, ValueError):
-        x = math.nan
+        x = number(v, where, integer=integer)
+    except ConfigError as exc:
+        raise TransportConfigError(str(exc)) from None
     if not lo <= x <= hi:
-        raise TransportConfigError(f"serial transport: {key}={v!r} must be a number in [{lo:g}, {hi:g}]")
+        raise TransportConfigError(f"{where}: must be in [{lo:g}, {hi:g}], got {v!r}")
     return x
 
 
@@ -81,15 +85,15 @@ class SerialTransport(Transport):
             raise TransportConfigError("serial transport: give port (a device path or pyserial URL), "
                                        "e.g. port=/dev/ttyACM0 or the path `smric emulate` printed")
         self.port = port
-        self.baudrate = int(_number(settings, "baudrate", DEFAULT_BAUDRATE, 50, 20_000_000))
+        self.baudrate = int(_number(settings, "baudrate", DEFAULT_BAUDRATE, 50, 20_000_000, integer=True))
         self.period = _number(settings, "period", 0.001, 1e-4, 1.0)
         self.watchdog = _number(settings, "watchdog", 0.1, 1e-3, 60.0)
         self.handshake_timeout = _number(settings, "handshake_timeout", 1.0, 0.01, 60.0)
         self.heartbeat = _number(settings, "heartbeat", 0.1, 1e-3, 10.0)
         lim = settings.get("max_wire_errors")
-        self.max_wire_errors = None if lim is None else int(_number(settings, "max_wire_errors", 0, 0, 2**62))
+        self.max_wire_errors = None if lim is None else int(_number(settings, "max_wire_errors", 0, 0, 2**62, integer=True))
         cpr = settings.get("counts_per_rev")
-        self.counts_per_rev = None if cpr is None else int(_number(settings, "counts_per_rev", 0, 1, 2**31))
+        self.counts_per_rev = None if cpr is None else int(_number(settings, "counts_per_rev", 0, 1, 2**31, integer=True))
         self.raw_names = ("theta_counts", "psi_counts")
         self.input_names = ("u1", "u2", "u3")
         self.safe_output = np.zeros(3)
