@@ -307,3 +307,15 @@ def test_loop_url_opens_but_nobody_answers() -> None:
     with pytest.raises(TransportTimeout, match="'loop://': no HELLO_ACK"):
         tr.activate()  # the host hears its own HELLO, which a host ignores
     tr.shutdown()
+
+
+def test_device_refusing_the_period_is_a_config_error(pty: tuple[int, str]) -> None:
+    master, path = pty
+    dt = DeviceThread(SerialDevice(master, sample_rate_hz=500), master)
+    try:
+        tr = _transport(path, period=0.001)
+        with pytest.raises(TransportConfigError, match="refused the period 1000 us .*at most at 500 Hz"):
+            tr.activate()
+        tr.shutdown()
+    finally:
+        dt.close()

@@ -173,10 +173,12 @@ class SerialLink:
                             raise HandshakeError(
                                 f"serial port {self.url!r}: device speaks protocol version "
                                 f"{f.msg.detail}, host speaks {PROTOCOL_VERSION}")
-                        if f.msg.code == ErrorCode.BAD_CONFIG:
-                            field = "period" if f.msg.detail == 0 else "watchdog"
-                            raise TransportConfigError(
-                                f"serial port {self.url!r}: device refused the {field} in {resend}")
+                        if f.msg.code == ErrorCode.BAD_CONFIG and isinstance(resend, Configure):
+                            rate = self.device.sample_rate_hz if self.device else 0
+                            why = (f"period {resend.period_us} us (device samples at most at {rate} Hz; "
+                                   f"allowed 100..1000000 us)" if f.msg.detail == 0 else
+                                   f"watchdog {resend.watchdog_ms} ms (allowed 1..60000 ms)")
+                            raise TransportConfigError(f"serial port {self.url!r}: device refused the {why}")
                     elif f.type == want:
                         self._pending = frames[i + 1:]
                         return f.msg
