@@ -65,3 +65,15 @@ def test_quick_cli_uses_quick_settings(monkeypatch) -> None:  # type: ignore[no-
     assert seen["batch"] == 7 and seen["batch_duration"] == simbench.QUICK["batch_duration"]
     assert seen["whole_sim"] is False and seen["repeats"] == 3
     assert "expected duration about" in result.stderr and "--quick" in result.stderr
+
+
+def test_bench_group_lists_loop_without_importing_it() -> None:
+    import subprocess
+    import sys
+
+    result = CliRunner().invoke(bench, ["--help"])
+    assert result.exit_code == 0 and "loop" in result.stdout and "sim" in result.stdout
+    code = ("import sys; from smric_cli.cli.bench import bench; from click.testing import CliRunner; "
+            "CliRunner().invoke(bench, ['--help']); print('smric_cli.cli.benchloop' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"

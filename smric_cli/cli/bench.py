@@ -1,16 +1,41 @@
-"""``smric bench``: performance figures (``smric bench sim``)."""
+"""``smric bench``: performance figures (``smric bench sim``; ``smric bench loop`` of
+:mod:`smric_cli.cli.benchloop`, imported only when it runs, so ``smric bench --help`` stays fast)."""
 
 from __future__ import annotations
 
+import importlib
 import json
 from pathlib import Path
 
 import click
 
+#: Sub-commands defined in other modules: name -> ("module:attribute", one-line summary).
+_LAZY = {"loop": ("smric_cli.cli.benchloop:loop",
+                  "Real-time loop timing: bare deadlines, the full cycle, the update alone, cyclictest.")}
 
-@click.group()
+
+class _BenchGroup(click.Group):
+    """``sim`` here, the others imported on first use."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted({*super().list_commands(ctx), *_LAZY})
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name in _LAZY:
+            module, attr = _LAZY[name][0].split(":")
+            return getattr(importlib.import_module(module), attr)  # type: ignore[no-any-return]
+        return super().get_command(ctx, name)
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        rows = [(n, _LAZY[n][1] if n in _LAZY else (self.commands[n].get_short_help_str(80)))
+                for n in self.list_commands(ctx)]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
+
+@click.group(cls=_BenchGroup)
 def bench() -> None:
-    """Benchmarks of smric against compiled reference code."""
+    """Benchmarks: the simulation against compiled C (sim), the real-time loop (loop)."""
 
 
 @bench.command("sim")
