@@ -74,3 +74,20 @@ def rhs_core(t: float, x: Vec, u: Vec, w: Vec, p: Params) -> Vec:
 def measure_core(t: float, x: Vec, dx: Vec, p: Params) -> Vec:
     """Full state plus an ideal differentiator of the outputs: ``m = (x1..x4, y1', y2')``."""
     return (x[0], x[1], x[2], x[3], dx[0], dx[1])
+
+
+#: The nominal plant (all coefficients 1): what the example's laws are designed on.
+NOMINAL = Params()
+
+
+@inline
+def nominal_drift(x: Vec, sin_x1: float) -> tuple[float, float]:
+    """``(f1, f2)`` of the nominal plant, the drift of the outputs (14): plant (1) at nominal, ``u = w = 0``."""
+    d = rhs_given(0.0, x, (0.0, 0.0), (0.0, 0.0), NOMINAL, (sin_x1,))
+    return (d[0], d[1])
+
+
+@inline
+def nominal_b(x: Vec, f: tuple[float, float], cos_x1: float) -> tuple[float, float]:
+    """``b = L_f^2 h`` of (14) on the nominal plant, from its drift ``f``."""
+    return ((x[1] - 1.0) * f[0] + x[0] * f[1] + x[3], f[0] * cos_x1 + 2.0 * x[1] * f[1])

@@ -54,7 +54,7 @@ from typing import Any, NamedTuple
 from plants.ce150.dynamics import hover_inputs, reaction_torque, rotor_inverse, rotor_torque
 from plants.ce150.params import NOMINAL, Params
 from smric_cli.controllers.base import SWITCHING, ControllerSpec, ControlLaw, LawCore
-from smric_cli.controllers.switching import switch
+from smric_cli.controllers.smric_terms import integral_sigma, tau_dis_hat, tau_eq, tau_v
 from smric_cli.errors import ConfigError
 from smric_cli.kernels import inline
 
@@ -170,19 +170,19 @@ def output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: Record) -> tuple[Vec, Ve
     e2 = m[1] - ref[1]
     ed1 = m[2] - ref[2]
     ed2 = m[3] - ref[3]
-    sig1 = ed1 + g.lam1 * e1 + g.gam1 * xc[0]
-    sig2 = ed2 + g.lam2 * e2 + g.gam2 * xc[1]
+    sig1 = integral_sigma(ed1, e1, xc[0], g.lam1, g.gam1)
+    sig2 = integral_sigma(ed2, e2, xc[1], g.lam2, g.gam2)
     al = _alpha(g, m)
-    teq1 = al[0] * (ref[4] - g.lam1 * ed1 - g.gam1 * e1)
-    teq2 = al[1] * (ref[5] - g.lam2 * ed2 - g.gam2 * e2)
+    teq1 = tau_eq(al[0], ref[4], e1, ed1, g.lam1, g.gam1)
+    teq2 = tau_eq(al[1], ref[5], e2, ed2, g.lam2, g.gam2)
     if g.estimator == 2:  # NDOB: tau_dis_hat = -alpha d_hat, d_hat = z + L v
-        dh1 = -al[0] * (xc[2] + g.est1 * m[2])
-        dh2 = -al[1] * (xc[3] + g.est2 * m[3])
+        dh1 = tau_dis_hat(al[0], xc[2] + g.est1 * m[2], 0.0)
+        dh2 = tau_dis_hat(al[1], xc[3] + g.est2 * m[3], 0.0)
     else:
-        dh1 = -al[0] * _eta1_sigma(g, g.est1, xc[2], xc[4], sig1)
-        dh2 = -al[1] * _eta1_sigma(g, g.est2, xc[3], xc[5], sig2)
-    tv1 = -al[0] * g.eta2_1 * switch(sig1, g.switching, g.phi1)
-    tv2 = -al[1] * g.eta2_2 * switch(sig2, g.switching, g.phi2)
+        dh1 = tau_dis_hat(al[0], _eta1_sigma(g, g.est1, xc[2], xc[4], sig1), 0.0)
+        dh2 = tau_dis_hat(al[1], _eta1_sigma(g, g.est2, xc[3], xc[5], sig2), 0.0)
+    tv1 = tau_v(al[0], g.eta2_1, sig1, g.switching, g.phi1, 0.0)
+    tv2 = tau_v(al[1], g.eta2_2, sig2, g.switching, g.phi2, 0.0)
     kn = _known_torques(g, m, xc[7])
     tau1 = teq1 + kn[0] + dh1 + tv1
     wd1 = rotor_inverse(tau1, n.a1, n.b1)
@@ -208,8 +208,8 @@ def update_core(t: float, dt: float, m: Vec, ref: Vec, xc: Vec, u: Vec, g: Recor
     n = g.n
     e1 = m[0] - ref[0]
     e2 = m[1] - ref[1]
-    sig1 = m[2] - ref[2] + g.lam1 * e1 + g.gam1 * xc[0]
-    sig2 = m[3] - ref[3] + g.lam2 * e2 + g.gam2 * xc[1]
+    sig1 = integral_sigma(m[2] - ref[2], e1, xc[0], g.lam1, g.gam1)
+    sig2 = integral_sigma(m[3] - ref[3], e2, xc[1], g.lam2, g.gam2)
     a1, a2, b1, b2 = xc[2], xc[3], xc[4], xc[5]
     if g.estimator == 0:  # lead RIC: I += dt sigma, L += (1 - exp(-dt/T)) (I - L)  (with the new I)
         a1 = a1 + dt * sig1

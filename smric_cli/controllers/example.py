@@ -1,7 +1,8 @@
 """The four controllers of the numerical example (Section II), SPEC section 2.
 
-Every law acts on the *nominal* model of plant (1): ``f1 = -x1 + x1 x2 + x3``,
-``f2 = sin x1 + x2^2 + x4``.  The measurement vector is ``m = (x1..x4, y1', y2')``; the
+Every law acts on the *nominal* model of plant (1), written once with the plant
+(:func:`plants.example.dynamics.nominal_drift`, :func:`~plants.example.dynamics.nominal_b`):
+``f1 = -x1 + x1 x2 + x3``, ``f2 = sin x1 + x2^2 + x4``.  The measurement vector is ``m = (x1..x4, y1', y2')``; the
 reference vector is ``ref = (r1, r2, r1', r2', r1'', r2'')``.
 
 * ``ndobc`` (12): ``u = A^-1 [-b + v + Gamma w_hat]`` with the NDOB (9)-(11), ``A = I``.
@@ -11,6 +12,10 @@ reference vector is ``ref = (r1, r2, r1', r2', r1'', r2'')``.
   ``sigma' = 0`` with ``w = 0``.  Row 2 is the derived one (the printed (22) puts ``c3`` on
   ``f1``): ``u_eq2 = -cos(x1) f1 - (2 x2 + c3) f2 - c4 x2 + r2'' + c3 r2' + c4 r2``.
 * ``ric-ismc`` (24)-(25): ``ismc`` plus ``u_est = -eta sigma``.
+
+The two I-SMC laws are the SMRIC terms of :mod:`smric_cli.controllers.smric_terms` under Remark 1:
+``q = y``, ``a_n = I``, ``tau = u``, ``tau_nom = -b(x)``, ``eta1 = eta`` (a 2x2 matrix, (25)),
+``eta2 = beta``, ``k1 = k2 = 0``; ``tau_eq`` (47) with the nominal ``e' = f - r'`` is (22).
 
 The maths is written once, in the scalar ``*_core`` functions, which read the law's record
 (:class:`NdobRecord`, :class:`IsmcRecord`) by name.  The output cores are written as
@@ -28,6 +33,8 @@ import math
 from typing import Any, NamedTuple
 
 from smric_cli.controllers.base import SWITCHING, ControllerSpec, ControlLaw, LawCore
+from plants.example.dynamics import nominal_b, nominal_drift
+from smric_cli.controllers.smric_terms import integral_sigma, tau_dis_hat, tau_eq, tau_v
 from smric_cli.controllers.switching import switch
 from smric_cli.kernels import TrigSplit, inline
 
@@ -114,15 +121,14 @@ def ndob_output_given(t: float, m: Vec, ref: Vec, xc: Vec, g: NdobRecord, trig: 
     c10 = g.c10
     c21 = g.c21
     c20 = g.c20
-    f1 = -x1 + x1 * x2 + m[2]
-    f2 = trig[0] + x2 * x2 + x4
+    x = (x1, x2, m[2], x4)
+    f1, f2 = nominal_drift(x, trig[0])
     cx1 = trig[1]
     w1 = xc[0] + g.l * x1  # w_hat = z + lambda(x)
     w2 = xc[1] + g.l * x2
     e1 = x1 - ref[0]
     e2 = x2 - ref[1]
-    b1 = (x2 - 1.0) * f1 + x1 * f2 + x4  # (14)
-    b2 = f1 * cx1 + 2.0 * x2 * f2
+    b1, b2 = nominal_b(x, (f1, f2), cx1)  # (14)
     v1 = ref[4] - c11 * (f1 - ref[2]) - c10 * e1  # (15), generalised to moving references
     v2 = ref[5] - c21 * (f2 - ref[3]) - c20 * e2
     gw1 = (1.0 - x2 - c11) * w1 - x1 * w2  # Gamma(x) w_hat, (16)
@@ -148,8 +154,7 @@ def ndob_output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: NdobRecord) -> tupl
 def ndob_deriv_core(t: float, m: Vec, ref: Vec, xc: Vec, g: NdobRecord) -> Vec:
     x1 = m[0]
     x2 = m[1]
-    f1 = -x1 + x1 * x2 + m[2]
-    f2 = math.sin(x1) + x2 * x2 + m[3]
+    f1, f2 = nominal_drift((x1, x2, m[2], m[3]), math.sin(x1))
     lg = g.l
     # (11): z' = -l [p (lambda + z) + f + g u]; g u has no x1, x2 component.
     return (-lg * (lg * x1 + xc[0] + f1), -lg * (lg * x2 + xc[1] + f2), x1 - ref[0], x2 - ref[1])
@@ -171,27 +176,25 @@ def ismc_output_given(t: float, m: Vec, ref: Vec, xc: Vec, g: IsmcRecord, trig: 
     x1 = m[0]
     x2 = m[1]
     x4 = m[3]
-    c1 = g.c1
-    c2 = g.c2
-    c3 = g.c3
-    c4 = g.c4
-    f1 = -x1 + x1 * x2 + m[2]
-    f2 = trig[0] + x2 * x2 + x4
+    x = (x1, x2, m[2], x4)
+    f = nominal_drift(x, trig[0])
+    b = nominal_b(x, f, trig[1])  # tau_nom = -b (Remark 1)
+    e1 = x1 - ref[0]
+    e2 = x2 - ref[1]
+    en1 = f[0] - ref[2]  # the nominal error derivative: u_eq (22) is (47) with it (w = 0)
+    en2 = f[1] - ref[3]
     if g.surface == 0:  # Surface.MEASURED: the measured error derivative (20)
         ed1 = m[4] - ref[2]
         ed2 = m[5] - ref[3]
     else:  # nominal error derivative (the benchmark workload)
-        ed1 = f1 - ref[2]
-        ed2 = f2 - ref[3]
-    s1 = ed1 + c1 * (x1 - ref[0]) + c2 * xc[0]
-    s2 = ed2 + c3 * (x2 - ref[1]) + c4 * xc[1]
-    # (22), row 2 as derived (c3 on f2); the trailing reference terms are zero for r = 0.
-    ueq1 = (1.0 - x2 - c1) * f1 - x1 * f2 - x4 - c2 * x1 + (ref[4] + c1 * ref[2] + c2 * ref[0])
-    ueq2 = -trig[1] * f1 - (2.0 * x2 + c3) * f2 - c4 * x2 + (ref[5] + c3 * ref[3] + c4 * ref[1])
-    est1 = -(g.eta11 * s1 + g.eta12 * s2)  # (25); zero for ismc
-    est2 = -(g.eta21 * s1 + g.eta22 * s2)
-    u1 = ueq1 - g.beta1 * switch(s1, g.switching, g.phi) + est1
-    u2 = ueq2 - g.beta2 * switch(s2, g.switching, g.phi) + est2
+        ed1 = en1
+        ed2 = en2
+    s1 = integral_sigma(ed1, e1, xc[0], g.c1, g.c2)
+    s2 = integral_sigma(ed2, e2, xc[1], g.c3, g.c4)
+    est1 = tau_dis_hat(1.0, g.eta11 * s1 + g.eta12 * s2, 0.0)  # (25) through (48); zero for ismc
+    est2 = tau_dis_hat(1.0, g.eta21 * s1 + g.eta22 * s2, 0.0)
+    u1 = tau_eq(1.0, ref[4], e1, en1, g.c1, g.c2) - b[0] + est1 + tau_v(1.0, g.beta1, s1, g.switching, g.phi, 0.0)
+    u2 = tau_eq(1.0, ref[5], e2, en2, g.c3, g.c4) - b[1] + est2 + tau_v(1.0, g.beta2, s2, g.switching, g.phi, 0.0)
     return (u1, u2), (s1, s2, est1, est2, 0.5 * (s1 * s1 + s2 * s2))
 
 
