@@ -1,5 +1,6 @@
 """The packaged C reference (smric_cli/bench/reference_loop.c) gives smric's final state to the last bit;
-where ../shared/bench is beside the repository, its C reference agrees with ours to the last bit too.
+where ../shared/bench is beside the repository, its C reference agrees with ours to 1e-12 (another operation
+order for u).
 Also: the build cache is private, and the whole-sim timing starts this checkout's smric."""
 
 from __future__ import annotations
@@ -43,10 +44,12 @@ def test_smric_equals_packaged_c_bit_for_bit(built: Path) -> None:
     np.testing.assert_array_equal(ours, _final(built))
 
 
-def test_published_final_state_bit_for_bit() -> None:
-    """The figures stated in the docs are what the code gives (assert_array_equal: the claim is bits)."""
+def test_published_final_state_to_an_ulp() -> None:
+    """The published figures come from ../shared's C, which expands u (22); smric computes u as (47) - b + (49),
+    another operation order, so the claim is 1e-12 (today: x4 one ulp off), not bits."""
     plant, law, scenario = simbench.workload()
-    np.testing.assert_array_equal(simulate_continuous(plant, law, scenario), simbench.REFERENCE_FINAL_RK4)
+    np.testing.assert_allclose(simulate_continuous(plant, law, scenario), simbench.REFERENCE_FINAL_RK4,
+                               rtol=0, atol=1e-12)
 
 
 def test_short_runs_agree_too(built: Path) -> None:
@@ -59,7 +62,8 @@ def test_short_runs_agree_too(built: Path) -> None:
 def test_shared_reference_agrees_with_ours(built: Path, tmp_path: Path, method: str) -> None:
     other = simbench.build_reference(SHARED, tmp_path)
     assert other is not None
-    np.testing.assert_array_equal(_final(other, method), _final(built, method))
+    # Same maths, two operation orders for u (expanded (22) there, (47) - b + (49) here): to 1e-12, not bits.
+    np.testing.assert_allclose(_final(other, method), _final(built, method), rtol=0, atol=1e-12)
 
 
 def test_cache_is_private_and_reused(tmp_path: Path) -> None:

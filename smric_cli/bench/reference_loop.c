@@ -11,7 +11,7 @@
  *
  *     f1 = -x1 + x1 x2 + x3                 f2 = sin x1 + x2^2 + x4
  *     s1 = f1 + c1 x1 + c2 z1               s2 = f2 + c3 x2 + c4 z2
- *     u1 = (1 - x2 - c1) f1 - x1 f2 - x4 - c2 x1 - beta1 sgn s1
+ *     u1 = (1 - x2 - c1) f1 - x1 f2 - x4 - c2 x1 - beta1 sgn s1     (computed as (47) - b + (49))
  *     u2 = -cos(x1) f1 - (2 x2 + c3) f2 - c4 x2 - beta2 sgn s2
  *     x1' = f1 + w1(t)   x2' = f2 + w2(t)   x3' = x4 + u1   x4' = u2   z1' = x1   z2' = x2
  *
@@ -19,7 +19,9 @@
  * (plants/example, smric_cli/controllers/example.py, the RK4 loop of smric_cli/sim), so that with
  * IEEE double arithmetic and no contraction into fused multiply-adds (build with
  * -ffp-contract=off, never -ffast-math) the final state equals smric's `simulate_continuous` to the
- * last bit; tests/test_bench_reference.py asserts it.  RK4 stage times are k dt, k dt + dt/2 and
+ * last bit; tests/test_bench_reference.py asserts it.  (../shared/bench/reference_loop.c computes u
+ * in the expanded form above, a different operation order: its final state agrees with this one to
+ * about 1e-15, not to the bit.)  RK4 stage times are k dt, k dt + dt/2 and
  * k dt + dt, computed from the step index (no accumulated time).
  *
  * Usage:  reference_loop rk4|euler [n_steps=200000] [dt=1e-4] [repeats=10]
@@ -66,15 +68,23 @@ HOT void disturbance(double t, double *w1, double *w2) {
     }
 }
 
-/* Closed-loop derivative: law and plant evaluated on the same state. */
+/* Closed-loop derivative: law and plant evaluated on the same state.  The law is smric's ismc as the
+ * SMRIC framework computes it under Remark 1 (alpha = 1, k1 = k2 = 0, r = 0, no RIC term):
+ *   u_i = tau_eq_i - b_i + tau_v_i,  tau_eq = 1 * (r'' - Gamma e - Lambda e'_nominal)  (47),
+ *   b = L_f^2 h of (14),  tau_v = -(1/1) beta sgn(sigma)  (49).
+ * (The RIC term -(1/1)(0 s1 + 0 s2) is a signed zero, which leaves every sum unchanged.) */
 HOT void closed_loop(double t, const double *s, double *ds) {
     const double x1 = s[0], x2 = s[1], x3 = s[2], x4 = s[3];
     const double f1 = -x1 + x1 * x2 + x3;
     const double f2 = sin(x1) + x2 * x2 + x4;
     const double s1 = f1 + GAIN_C1 * x1 + GAIN_C2 * s[4];
     const double s2 = f2 + GAIN_C3 * x2 + GAIN_C4 * s[5];
-    const double u1 = (1.0 - x2 - GAIN_C1) * f1 - x1 * f2 - x4 - GAIN_C2 * x1 - GAIN_BETA1 * signum(s1);
-    const double u2 = -cos(x1) * f1 - (2.0 * x2 + GAIN_C3) * f2 - GAIN_C4 * x2 - GAIN_BETA2 * signum(s2);
+    const double teq1 = 1.0 * (0.0 - GAIN_C2 * x1 - GAIN_C1 * f1);
+    const double teq2 = 1.0 * (0.0 - GAIN_C4 * x2 - GAIN_C3 * f2);
+    const double b1 = (x2 - 1.0) * f1 + x1 * f2 + x4;
+    const double b2 = f1 * cos(x1) + 2.0 * x2 * f2;
+    const double u1 = teq1 - b1 + -1.0 * GAIN_BETA1 * signum(s1);
+    const double u2 = teq2 - b2 + -1.0 * GAIN_BETA2 * signum(s2);
     double w1, w2;
     disturbance(t, &w1, &w2);
     ds[0] = f1 + w1;                       /* = -x1 + x1 x2 + x3 + w1, evaluated left to right */

@@ -42,8 +42,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-#: Final state of the reference workload after 20 s (RK4, dt 1e-4): x1..x4, z1, z2.  smric and both C
-#: references give these bits (tests/test_bench_reference.py).
+#: Final state of the reference workload after 20 s (RK4, dt 1e-4): x1..x4, z1, z2, as published with
+#: ../shared/bench's C reference, which expands u (22).  smric computes u as the framework's (47) - b + (49),
+#: another operation order: its final state (and the packaged C's, bit for bit) is within 1e-15 of these
+#: (x4 one ulp off); tests/test_bench_reference.py asserts both.
 REFERENCE_FINAL_RK4 = (0.28573681433546433, -1.0317363355662474, -1.2130987806917157, 2.05925917147158,
                        5.578698866249824, -12.791270997378488)
 #: The reference's source, a file of this package.
@@ -350,7 +352,7 @@ def run(n_steps: int = N_STEPS, repeats: int = 5, reference: Path | None = None,
         result["max_diff_vs_c"] = float(np.max(np.abs(diff)))
         result["bits_equal_c"] = bool(np.array_equal(np.array(ours["final"]), np.array(c["final"])))
     if n_steps == N_STEPS:
-        result["bits_equal_published"] = bool(np.array_equal(np.array(ours["final"]), REFERENCE_FINAL_RK4))
+        result["max_diff_vs_published"] = float(np.max(np.abs(np.array(ours["final"]) - REFERENCE_FINAL_RK4)))
     say("timing sines (libm, libmvec) ...")
     result["sines"] = time_sines()
     if batch > 0:
@@ -385,9 +387,9 @@ def format_lines(r: dict[str, Any]) -> list[str]:
         lines.append(f"ratio to C: {r['ratio_to_c']:.3g}x")
         lines.append("final state vs C: " + ("identical to the last bit" if r["bits_equal_c"] else
                                              f"DIFFERENT, max |diff| = {r['max_diff_vs_c']:.3g}"))
-    if "bits_equal_published" in r:
-        lines.append("final state vs the published figures (smric_cli/bench/simbench.py): "
-                     + ("identical" if r["bits_equal_published"] else "DIFFERENT"))
+    if "max_diff_vs_published" in r:
+        lines.append(f"final state vs the published figures of ../shared/bench (u expanded, another operation "
+                     f"order): max |diff| = {r['max_diff_vs_published']:.3g}")
     if "sines" in r:
         sn = r["sines"]
         vec = (f"libmvec {sn['libmvec_ns']:.3g} ns ({sn['vector_width']} lanes)" if sn["vector_available"]
