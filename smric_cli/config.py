@@ -2,7 +2,7 @@
 
 Layout of a run config (see ``configs/example.toml``)::
 
-    seed = 0
+    seed = 0       seeds the Monte Carlo perturbations and the sensor noise where they have no seed
     [plant]        name, x0, [plant.params] overrides of nominal parameters
     [controller]   name (the default controller), period [s]
     [controllers.<name>.gains] / [controllers.<name>.options]   per controller
@@ -188,7 +188,15 @@ def build_run(cfg: dict[str, Any], origin: str, controller: str | None = None) -
     report = {k: number(v, f"{origin}:report.{k}") for k, v in cfg.get("report", {}).items()}
     scenario = Scenario(duration=duration, period=period, substeps=substeps, disturbances=dist,
                         references=refs, x0=x0a, params=params)
-    sensor = build_sensor(plant, cfg.get("sensor"), where=f"{origin}:sensor")
+    seed = cfg.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"must be a non-negative integer, got {seed!r}", f"{origin}:seed")
+    sensor_cfg = cfg.get("sensor")
+    if isinstance(sensor_cfg, dict) and "seed" not in sensor_cfg:
+        sensor_cfg = {**sensor_cfg, "seed": seed}  # the top-level seed seeds what has none of its own
+    elif sensor_cfg is None:
+        sensor_cfg = {**plant.sensor, "seed": seed}
+    sensor = build_sensor(plant, sensor_cfg, where=f"{origin}:sensor")
     resolved = copy.deepcopy(cfg)
     resolved.setdefault("controller", {})["name"] = name
     resolved["controllers"] = {name: {"gains": dict(law.gains), "options": dict(law.options)}}

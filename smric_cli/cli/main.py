@@ -58,6 +58,9 @@ class LazyGroup(click.Group):
         except SmricError as exc:
             click.echo(f"smric: error: {exc}", err=True)
             sys.exit(exc.exit_code)
+        except KeyboardInterrupt:  # files are written under temporary names: nothing half-done is left
+            click.echo("smric: interrupted; files already written are complete, nothing else was kept", err=True)
+            sys.exit(130)
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

@@ -6,7 +6,6 @@ from typing import Any, Callable
 
 import click
 
-from smric_cli.config import apply_overrides, load_config, load_plant, shipped_configs
 from smric_cli.errors import ConfigError
 
 F = Callable[..., Any]
@@ -26,6 +25,8 @@ def config_options(fn: F) -> F:
 
 def resolve_config(config: str | None, plant: str | None, sets: tuple[str, ...]) -> tuple[dict[str, Any], str]:
     """Load ``config`` (or the plant's shipped config) and apply ``--set`` overrides."""
+    from smric_cli.config import apply_overrides, load_config, load_plant, shipped_configs  # lazy: fast --help
+
     if config is None and plant is not None and plant not in shipped_configs():
         load_plant(plant)  # an unknown plant is reported as such, not as a missing config
         cfg, origin = {"plant": {"name": plant}}, f"--plant {plant}"
@@ -43,7 +44,7 @@ def gain_overrides(cfg: dict[str, Any], selected: list[str], gains: tuple[str, .
     (so ``--compare ismc,ndobc --gain c1=3`` changes ismc only); a name no selected controller
     knows is an error.
     """
-    from smric_cli.config import load_controller
+    from smric_cli.config import apply_overrides, load_controller
 
     plant = (cfg.get("plant") or {}).get("name")
     known = {name: load_controller(name, plant).gains for name in selected}
@@ -61,3 +62,33 @@ def gain_overrides(cfg: dict[str, Any], selected: list[str], gains: tuple[str, .
                               "; ".join(f"{n}: {', '.join(known[n])}" for n in names), f"--gain {item}")
         assignments += [f"controllers.{n}.gains.{body}" for n in hits]
     return apply_overrides(cfg, assignments, where="--gain")
+
+
+def config_from_log(path: str) -> tuple[dict[str, Any], str]:
+    """The resolved config stored in a smric log (run log or Monte Carlo summary), for ``--from``.
+
+    Raises
+    ------
+    LogFileError
+        Not a readable Parquet file, not a smric log, a format this smric cannot read, or no config.
+    """
+    import pyarrow.parquet as pq
+
+    from smric_cli.errors import LogFileError
+    from smric_cli.logs.schema import FORMAT_KEY, META_KEY, READABLE_FORMATS, loads
+
+    try:
+        meta_raw = pq.read_schema(path).metadata or {}
+    except (OSError, ValueError) as exc:
+        raise LogFileError(f"{path}: not a readable Parquet log ({exc})") from None
+    if META_KEY not in meta_raw:
+        raise LogFileError(f"{path}: not a smric log (no smric metadata)")
+    meta = loads(meta_raw[META_KEY])
+    fmt = int(meta_raw.get(FORMAT_KEY, str(meta.get("format", 1)).encode()))
+    if fmt not in READABLE_FORMATS:
+        raise LogFileError(f"{path}: log format {fmt}; this smric reads formats {', '.join(map(str, READABLE_FORMATS))}")
+    cfg = dict(meta.get("config") or {})
+    if not cfg:
+        raise LogFileError(f"{path}: the log holds no config to re-run")
+    origin = str(cfg.pop("origin", path))
+    return cfg, origin  # the scenario's own origin, so that the new log stores the very same config

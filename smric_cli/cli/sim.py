@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
-from smric_cli.cli.options import config_options, gain_overrides, resolve_config
-from smric_cli.config import Run, apply_overrides, build_run
+from smric_cli.cli.options import config_from_log, config_options, gain_overrides, resolve_config
 from smric_cli.errors import ConfigError, SimulationError
-from smric_cli.logs.parquet import write_run
-from smric_cli.sim.engine import simulate
 from smric_cli.validate import number
+
+if TYPE_CHECKING:  # pragma: no cover
+    from smric_cli.config import Run
 
 
 @click.command()
@@ -27,14 +27,17 @@ from smric_cli.validate import number
 @click.option("--monte-carlo", "mc_n", type=int, default=None, metavar="N",
               help="Simulate N perturbed plants (batched) and log one row per plant.")
 @click.option("--uncertainty", type=float, default=None, help="Relative parameter uncertainty for Monte Carlo.")
-@click.option("--seed", type=int, default=None, help="Seed of the Monte Carlo perturbations.")
+@click.option("--seed", type=click.IntRange(min=0), default=None,
+              help="Top-level seed: the Monte Carlo perturbations and the sensor noise, where they have none of their own.")
+@click.option("--from", "from_log", default=None, metavar="RUN.parquet",
+              help="Re-run the scenario stored in a smric log (a run log or a Monte Carlo summary).")
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Output folder (default: runs/<time>-<plant>).")
 @click.option("--report/--no-report", "make_report", default=True, help="Write a report next to the logs.")
 def sim(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], plant: str | None,
         controller: str | None, compare: str | None, duration: float | None, period: float | None,
         substeps: int | None, mc_n: int | None, uncertainty: float | None, seed: int | None,
-        out: Path | None, make_report: bool) -> None:
+        from_log: str | None, out: Path | None, make_report: bool) -> None:
     """Simulate; write one Parquet run log per controller and a report.
 
     \b
@@ -44,39 +47,74 @@ def sim(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], plant
       smric sim --config example-ref8 --controller ndob-ismc
       smric sim --controller ismc --gain beta1=5 --set sim.duration=10
       smric sim --monte-carlo 1000 --uncertainty 0.3 --seed 1
+      smric sim --from runs/fig1/ric-ismc.parquet     # the same run again, bit for bit
     """
-    cfg, origin = resolve_config(config, plant, sets)
+    from smric_cli.config import apply_overrides, build_run  # lazy: `smric sim --help` imports no numba
+    from smric_cli.logs.journal import check_writable
+
+    if from_log is not None:
+        if config is not None or plant is not None:
+            raise ConfigError("--from takes the whole scenario from the log; drop --config/--plant", "--from")
+        cfg, origin = config_from_log(from_log)
+        cfg = apply_overrides(cfg, list(sets))
+    else:
+        cfg, origin = resolve_config(config, plant, sets)
     cli_sets = [f"sim.duration={duration}" if duration is not None else "",
                 f"controller.period={period}" if period is not None else "",
                 f"sim.substeps={substeps}" if substeps is not None else ""]
     cfg = apply_overrides(cfg, [s for s in cli_sets if s])
-    names = [c.strip() for c in compare.split(",") if c.strip()] if compare else \
-        [controller or cfg.get("controller", {}).get("name", "")]
+    if compare is not None:
+        names = [c.strip() for c in compare.split(",")]
+        if any(not n for n in names):
+            raise ConfigError(f"an empty controller name in {compare!r}; give names separated by commas", "--compare")
+        dupes = sorted({n for n in names if names.count(n) > 1})
+        if dupes:
+            raise ConfigError(f"{', '.join(dupes)} given twice; each controller runs once", "--compare")
+    else:
+        names = [controller or cfg.get("controller", {}).get("name", "")]
     if compare and controller:
         raise ConfigError("give either --controller or --compare, not both", "--compare")
+    if seed is not None:  # the flag wins over the config's seeds
+        cfg["seed"] = seed
+        cfg.setdefault("monte_carlo", {})["seed"] = seed
+        if isinstance(cfg.get("sensor"), dict):
+            cfg["sensor"]["seed"] = seed
     cfg = gain_overrides(cfg, names, gains) if gains else cfg
-    runs = [build_run(cfg, origin, n) for n in names]
-    out = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{runs[0].plant.name}"
     mc = dict(cfg.get("monte_carlo", {}))
     if mc_n is not None:
         mc["n"] = mc_n
     if uncertainty is not None:
         mc["uncertainty"] = uncertainty
-    if seed is not None:
-        mc["seed"] = seed
-    mc = _mc_settings(mc)  # checked before anything runs
-    logs = [_single(run, out) for run in runs]
+    mc = _mc_settings(mc, cfg.get("seed", 0))  # checked before anything runs
+    if uncertainty is not None and mc["n"] == 0:
+        raise ConfigError("--uncertainty applies to a Monte Carlo run; add --monte-carlo N", "--uncertainty")
     if mc["n"] > 0:
-        for run in runs:
-            _monte_carlo(run, mc, out)
+        cfg["monte_carlo"] = {k: v for k, v in mc.items() if v is not None}  # what the logs store is what ran
+    runs = [build_run(cfg, origin, n) for n in names]
+    out = check_writable(out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{runs[0].plant.name}")
+    if make_report:
+        from smric_cli.reports.output import prepare_output_dir
+
+        prepare_output_dir(out / "report", "--out")
+    logs = [_single(run, out) for run in runs]
+    mc_logs = [_monte_carlo(run, mc, out) for run in runs] if mc["n"] > 0 else []
     if make_report:
         from smric_cli.reports.document import write_reports
 
         for path in write_reports([str(p) for p in logs], out / "report"):
             click.echo(f"report: {path}")
+        if mc_logs:
+            from smric_cli.reports.montecarlo import monte_carlo_report
+
+            for path in monte_carlo_report([str(p) for p in mc_logs], out / "report-mc"):
+                click.echo(f"report: {path}")
 
 
-def _single(run: Run, out: Path) -> Path:
+def _single(run: "Run", out: Path) -> Path:
+    from smric_cli.logs.parquet import write_run
+    from smric_cli.sim.engine import simulate
+
+    _compile_notice(run)
     resp = simulate(run.plant, run.law, run.scenario, sensor=run.sensor)
     path = write_run(resp, out / f"{run.law.name}.parquet", run.config, run.report)
     click.echo(f"log: {path}  ({len(resp.t)} ticks, {run.law.name} on {run.plant.name})")
@@ -85,25 +123,39 @@ def _single(run: Run, out: Path) -> Path:
     return path
 
 
-def _mc_settings(mc: dict[str, Any]) -> dict[str, Any]:
-    """The ``[monte_carlo]`` table with defaults filled in, or a ConfigError naming the bad key."""
+def _compile_notice(run: "Run") -> None:
+    """Say so when the loops of this plant and controller are compiled for the first time (tens of seconds)."""
+    from smric_cli.sim import codegen
+
+    if codegen.compiles(run.plant, run.law) and not codegen.is_cached(run.plant, run.law, run.sensor):
+        click.echo(f"compiling the loops of {run.plant.name} under {run.law.name} (first run only; "
+                   "cached after, usually 20-60 s) ...", err=True)
+
+
+def _mc_settings(mc: dict[str, Any], seed: Any = 0) -> dict[str, Any]:
+    """The ``[monte_carlo]`` table with defaults filled in, or a ConfigError naming the bad key.
+
+    The perturbations' seed defaults to the config's top-level ``seed``.
+    """
     from smric_cli.sim.batch import check_vector_math
 
     return {"n": int(number(mc.get("n", 0), "monte_carlo.n", nonneg=True, integer=True)),
             "uncertainty": number(mc.get("uncertainty", 0.3), "monte_carlo.uncertainty", nonneg=True, below_one=True),
-            "seed": int(number(mc.get("seed", 0), "monte_carlo.seed", nonneg=True, integer=True)),
+            "seed": int(number(mc.get("seed", seed), "monte_carlo.seed", nonneg=True, integer=True)),
             "params": mc.get("params"), "ranges": mc.get("ranges") or {},
             "vector_math": check_vector_math(mc.get("vector_math", "auto"))}
 
 
-def _monte_carlo(run: Run, mc: dict[str, Any], out: Path) -> Path:
+def _monte_carlo(run: "Run", mc: dict[str, Any], out: Path) -> Path:
     from smric_cli.logs.parquet import versions, write_table
     from smric_cli.sim.batch import perturb, simulate_batch
 
     n, unc = mc["n"], mc["uncertainty"]
     params = perturb(run.plant, n, unc, mc["seed"], names=mc["params"], ranges=mc["ranges"])
     onset = run.report.get("onset", 0.0)
-    with click.progressbar(length=n, label=f"Monte Carlo {run.law.name}", file=click.get_text_stream("stderr")) as bar:
+    _compile_notice(run)  # the batch shares the run's module: compiled with it, so this rarely prints
+    with click.progressbar(length=n, label=f"Monte Carlo {run.law.name}", file=click.get_text_stream("stderr"),
+                           show_eta=True) as bar:
         result = simulate_batch(run.plant, run.law, run.scenario, params, onset=onset,
                                 residual_from=run.report.get("residual_from", 8.0), progress=bar.update,
                                 vector_math=mc["vector_math"], sensor=run.sensor)
@@ -119,7 +171,7 @@ def _monte_carlo(run: Run, mc: dict[str, Any], out: Path) -> Path:
     return path
 
 
-def _mc_summary(table: Any, run: Run) -> None:
+def _mc_summary(table: Any, run: "Run") -> None:
     """Spread of the per-plant metrics: what a robustness study looks at first."""
     import numpy as np
 

@@ -27,8 +27,19 @@ __all__ = ["FAULTS", "FORMAT", "META_KEY", "host", "read_run", "response_table",
            "write_run", "write_table"]
 
 
+def _logged(resp: Any) -> tuple[Any, Any]:
+    """Plant and law as the log names their signals: the sensor's measurements, the law's and the sensor's states."""
+    import dataclasses
+
+    sensor = getattr(resp, "sensor", None)
+    if sensor is None:
+        return resp.plant, resp.law
+    return (dataclasses.replace(resp.plant, measurements=tuple(sensor.measurements)),
+            dataclasses.replace(resp.law, states=tuple(resp.law.states) + tuple(sensor.states)))
+
+
 def _response_columns(resp: Any) -> tuple[dict[str, np.ndarray], int]:
-    plant, law = resp.plant, resp.law
+    plant, law = _logged(resp)
     n = len(resp.t)
     ny = len(plant.outputs)
     cols: dict[str, np.ndarray] = {"t": resp.t, "tick": np.arange(n, dtype=np.float64)}
@@ -42,9 +53,9 @@ def _response_columns(resp: Any) -> tuple[dict[str, np.ndarray], int]:
     for prefix, names, values in families:
         for i, name in enumerate(names):
             cols[f"{prefix}{name}"] = values[:, i]
-    fault = np.zeros(n)
+    fault = np.where(np.any(resp.u != resp.u_cmd, axis=1), FAULTS["limit"], 0).astype(np.float64) if n else np.zeros(0)
     if not resp.completed and n:
-        fault[-1] = FAULTS["non_finite"]
+        fault[-1] = float(int(fault[-1]) | FAULTS["non_finite"])
     cols["fault"] = fault
     return cols, n
 
@@ -61,7 +72,7 @@ def run_metadata(resp: Any, config: dict[str, Any], report: dict[str, Any]) -> d
 
 def response_table(resp: Any, meta: dict[str, Any] | None = None) -> pa.Table:
     """The per-tick columns of a :class:`~smric_cli.sim.engine.SimResponse`, units in the field metadata."""
-    schema = log_schema(resp.plant, resp.law)
+    schema = log_schema(*_logged(resp))
     cols, n = _response_columns(resp)
     arrow = schema.arrow(meta)
     return pa.Table.from_batches([schema.batch_from_columns(cols, n, arrow)], schema=arrow)

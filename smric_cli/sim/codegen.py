@@ -750,6 +750,25 @@ def compiles(plant: Plant, law: ControlLaw) -> bool:
     return HAVE_NUMBA and all(is_compiled(fn) for fn in _cores(plant, law))
 
 
+def _key_and_source(plant: Plant, law: ControlLaw, sensor: SensorModel, compiled: bool) -> tuple[str, str]:
+    source = render(plant, law, sensor, sizes_of(plant, law, sensor), compiled)
+    cores = _cores(plant, law) + [vecmath.vsin]
+    key = hashlib.sha256(f"{VERSION}|{source}|{_source_stamp(cores)}|{package_stamp()}".encode()).hexdigest()[:20]
+    return key, source
+
+
+def is_cached(plant: Plant, law: ControlLaw, sensor: SensorModel | None = None) -> bool:
+    """Whether the compiled loops of this triple are in the cache already (else the next run compiles them)."""
+    from smric_cli.sensors import build_sensor
+
+    sensor = build_sensor(plant) if sensor is None else sensor
+    key, _ = _key_and_source(plant, law, sensor, compiles(plant, law))
+    if key in _LOADED:
+        return True
+    folder = cache_dir() / "__pycache__"
+    return folder.is_dir() and any(folder.glob(f"smric_loop_{key}.sampled-*.nbi"))
+
+
 def loops_for(plant: Plant, law: ControlLaw, sensor: SensorModel | None = None,
               compiled: bool | None = None) -> ModuleType:
     """The generated module for ``plant`` under ``law`` measured by ``sensor`` (default: the plant's own).
@@ -763,10 +782,7 @@ def loops_for(plant: Plant, law: ControlLaw, sensor: SensorModel | None = None,
         from smric_cli.sensors import build_sensor
 
         sensor = build_sensor(plant)
-    sizes = sizes_of(plant, law, sensor)
-    cores = _cores(plant, law) + [vecmath.vsin]
-    source = render(plant, law, sensor, sizes, compiled)
-    key = hashlib.sha256(f"{VERSION}|{source}|{_source_stamp(cores)}|{package_stamp()}".encode()).hexdigest()[:20]
+    key, source = _key_and_source(plant, law, sensor, compiled)
     if key in _LOADED:
         return _LOADED[key]
     folder = cache_dir()

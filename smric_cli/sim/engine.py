@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -109,13 +110,39 @@ def _stage_times(n_steps: int, h: float) -> np.ndarray:
     return out
 
 
-def sampled_tables(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, int, float]:
+#: The most memory a run's tables may take [bytes], unless the machine has less (then half of it).
+TABLE_LIMIT = 8 * 2 ** 30
+
+
+def check_table_size(n_bytes: float, what: str, where: str = "sim.duration") -> None:
+    """Refuse, before anything is allocated, a run whose tables would not fit in memory.
+
+    Raises
+    ------
+    ConfigError
+        Naming the size needed, the limit, and what to change.
+    """
+    try:
+        phys = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        phys = 2 * TABLE_LIMIT
+    limit = min(TABLE_LIMIT, phys // 2)
+    if n_bytes > limit:
+        raise ConfigError(f"{what} would need {n_bytes / 2 ** 30:.1f} GiB of tables (limit {limit / 2 ** 30:.1f} GiB); "
+                          "shorten the run, lengthen the controller period or use fewer substeps", where)
+
+
+def sampled_tables(scenario: Scenario, n_logged: int = 0) -> tuple[np.ndarray, np.ndarray, int, float]:
     """Disturbances at every RK4 stage and references at every tick, for the sampled loops.
 
-    Returns ``(wtab, rtab, n_rows, h)``.
+    ``n_logged`` is the number of logged values per tick the caller will allocate besides (for the
+    memory check). Returns ``(wtab, rtab, n_rows, h)``.
     """
     n_rows = int(round(scenario.duration / scenario.period)) + 1
     n_steps = (n_rows - 1) * scenario.substeps
+    check_table_size(8.0 * ((3 * n_steps + 1) * len(scenario.disturbances)
+                            + n_rows * (3 * len(scenario.references) + n_logged)),
+                     f"{scenario.duration:g} s at a period of {scenario.period:g} s and {scenario.substeps} substeps")
     h = scenario.period / scenario.substeps
     wtab = np.ascontiguousarray(table(scenario.disturbances, _stage_times(n_steps, h)))
     rtab = np.ascontiguousarray(table(scenario.references, np.arange(n_rows) * scenario.period, orders=3))
@@ -125,6 +152,8 @@ def sampled_tables(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, int, flo
 def continuous_tables(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, int]:
     """Disturbances and references at every RK4 stage, for the continuous loops: ``(wtab, rtab, n_steps)``."""
     n_steps = int(round(scenario.duration / scenario.step))
+    check_table_size(8.0 * (3 * n_steps + 1) * (len(scenario.disturbances) + 3 * len(scenario.references)),
+                     f"{scenario.duration:g} s at a step of {scenario.step:g} s")
     stage_t = _stage_times(n_steps, scenario.step)
     wtab = np.ascontiguousarray(table(scenario.disturbances, stage_t))
     rtab = np.ascontiguousarray(table(scenario.references, stage_t, orders=3))
@@ -160,9 +189,10 @@ def simulate(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "aut
     if scenario.period <= 0:
         raise ConfigError("a logged simulation needs a controller period > 0 (0 is for benchmarks)",
                           "controller.period")
-    wtab, rtab, n_rows, h = sampled_tables(scenario)
-    n_steps = (n_rows - 1) * scenario.substeps
     nu, nx = len(plant.inputs), plant.n_states
+    wtab, rtab, n_rows, h = sampled_tables(scenario, nx + len(sensor.measurements) + 2 * nu + len(law.diagnostics)
+                                           + len(law.states) + len(sensor.states) + len(sensor.raw_names))
+    n_steps = (n_rows - 1) * scenario.substeps
     t = np.arange(n_rows) * scenario.period
     X = np.zeros((n_rows, nx))
     M = np.zeros((n_rows, len(sensor.measurements)))
