@@ -266,13 +266,13 @@ def _build(name: str, est: Estimator) -> Any:
     return build
 
 
-#: Lag-aware defaults (docs/ce150-design.md §3, stage 1 of its tuning); the printed design is configs/ce150-printed.toml.
-_COMMON = {"lam_theta": 3.0, "lam_psi": 1.0, "gam_theta": 4.5, "gam_psi": 0.25, "eta2_theta": 3.07,
-           "eta2_psi": 3.5, "phi_theta": 0.515, "phi_psi": 0.423, "tc_main": 0.070, "tc_tail": 0.058}
+#: Lag-aware defaults (docs/ce150-design.md §3: `smric study ce150 tune`, stages 1-2 for smric); the printed design is configs/ce150-printed.toml.
+_COMMON = {"lam_theta": 2.743, "lam_psi": 1.404, "gam_theta": 2.319, "gam_psi": 0.4928, "eta2_theta": 2.349,
+           "eta2_psi": 3.671, "phi_theta": 0.4261, "phi_psi": 0.3732, "tc_main": 0.0749, "tc_tail": 0.040}
 
 SMRIC = ControllerSpec(
     name="smric", description="I-SMRIC (75): integral SMC with the phase-lead RIC (76), lag-aware options",
-    plants=("ce150",), gains={**_COMMON, "T_theta": 0.922, "T_psi": 0.505}, options=_OPTIONS, choices=_CHOICES,
+    plants=("ce150",), gains={**_COMMON, "T_theta": 0.5967, "T_psi": 0.7443}, options=_OPTIONS, choices=_CHOICES,
     build_law=_build("smric", Estimator.LEAD))
 RIC_ISMC = ControllerSpec(
     name="ric-ismc", description="RIC-based I-SMC with a first-order Q filter (eta1 = 1/T_Q)", plants=("ce150",),

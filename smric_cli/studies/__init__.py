@@ -1,0 +1,1 @@
+"""Design studies run through the product's engines (``smric study ...``)."""
