@@ -75,9 +75,11 @@ def test_planted_module_with_the_right_name_is_replaced_not_imported(tmp_path: P
     from smric_cli.sim import codegen
 
     monkeypatch.setenv("SMRIC_CACHE_DIR", str(tmp_path / "c"))
+    monkeypatch.setattr(codegen, "_LOADED", {})  # load from this test's cache folder, not this process's memory
     law = ISMC.build()
     mod = codegen.loops_for(PLANT, law, compiled=False)
     path = Path(mod.__file__)
+    assert path.is_relative_to(tmp_path)
     codegen._LOADED.clear()
     path.write_text("raise SystemExit('planted code ran')\n")
     again = codegen.loops_for(PLANT, law, compiled=False)  # content differs from what smric writes: rewritten
