@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib.resources
+import dataclasses
 import json
 import os
 import shutil
@@ -188,6 +189,69 @@ def time_ours(n_steps: int = N_STEPS, dt: float = DT, repeats: int = 5) -> dict[
             "final_loop": [float(v) for v in z]}
 
 
+def time_tick(config: str = "example", controller: str = "ric-ismc", n: int = 20_000) -> dict[str, Any]:
+    """Median and p99 of one ``Controller.step`` from Python (the real-time loop's update), in us.
+
+    Measured on a closed loop with the ``PlantStepper`` (only ``step`` is timed), so the law sees
+    realistic measurements; a warm-up of 1000 ticks first.
+    """
+    from smric_cli.config import build_run, load_config
+    from smric_cli.controllers.tick import Controller
+    from smric_cli.sim.engine import sampled_tables
+    from smric_cli.sim.stepper import PlantStepper
+
+    cfg, origin = load_config(config)
+    cfg.setdefault("sim", {})["duration"] = (n + 1000) * cfg.get("controller", {}).get("period", 1e-3)
+    run = build_run(cfg, origin, controller)
+    sc = run.scenario
+    ctl = Controller(run.plant, run.law, run.sensor, sc.period, sc.substeps)
+    plant = PlantStepper(run.plant, run.law, sc.params, sc.x0, sc.period, sc.substeps, sc.disturbances, run.sensor)
+    _, rtab, _, _ = sampled_tables(sc)
+    dt = ctl.nominal_dt
+    times = np.empty(n)
+    clock = time.perf_counter_ns
+    for k in range(n + 1000):
+        raw = plant.raw()
+        t0 = clock()
+        u = ctl.step(k * dt, dt, raw, rtab[k])
+        t1 = clock()
+        if k >= 1000:
+            times[k - 1000] = (t1 - t0) * 1e-3
+        plant.advance(u)
+    return {"config": config, "controller": controller, "ticks": n, "median_us": float(np.median(times)),
+            "p99_us": float(np.percentile(times, 99))}
+
+
+def time_ce150(n_plants: int = 1000, duration: float = 60.0, single_duration: float = 60.0) -> dict[str, Any]:
+    """CE 150 speed (``configs/ce150.toml``, I-SMRIC at 1 ms with encoders): one helicopter's simulated
+    seconds per wall second, and a batch's helicopter-seconds per wall second per core."""
+    import numba
+
+    from smric_cli.config import build_run, load_config
+    from smric_cli.sim.batch import perturb, simulate_batch
+    from smric_cli.sim.engine import simulate
+
+    cfg, origin = load_config("ce150")
+    cfg["sim"]["duration"] = single_duration
+    run = build_run(cfg, origin, "smric")
+    simulate(run.plant, run.law, dataclasses.replace(run.scenario, duration=0.1), sensor=run.sensor)  # warm-up
+    one_s = _median_time(lambda: simulate(run.plant, run.law, run.scenario, sensor=run.sensor), 3)
+    mc = cfg["monte_carlo"]
+    cfg["sim"]["duration"] = duration
+    run = build_run(cfg, origin, "smric")
+    P = perturb(run.plant, n_plants, mc["uncertainty"], mc["seed"], names=mc["params"], ranges=mc["ranges"])
+    simulate_batch(run.plant, run.law, dataclasses.replace(run.scenario, duration=0.1), P[:64], onset=0.0,
+                   sensor=run.sensor)  # warm-up
+    t0 = time.perf_counter()
+    simulate_batch(run.plant, run.law, run.scenario, P, onset=5.0, sensor=run.sensor)
+    batch_s = time.perf_counter() - t0
+    threads = numba.get_num_threads()
+    return {"single_duration": single_duration, "single_wall_s": one_s,
+            "single_realtime_factor": single_duration / one_s, "n_plants": n_plants, "duration": duration,
+            "batch_wall_s": batch_s, "threads": threads,
+            "heli_s_per_s_per_core": n_plants * duration / batch_s / threads}
+
+
 BATCH_WORKLOADS = ("monte-carlo", "reference")
 
 
@@ -323,7 +387,7 @@ QUICK = {"repeats": 3, "batch": 1_000, "batch_duration": 2.0, "single_thread": F
 
 def run(n_steps: int = N_STEPS, repeats: int = 5, reference: Path | None = None, batch: int = 10_000,
         batch_duration: float = 20.0, single_thread: bool = True, whole_sim: bool = True,
-        echo: Callable[[str], None] | None = None, libm_batch: bool = True) -> dict[str, Any]:
+        echo: Callable[[str], None] | None = None, libm_batch: bool = True, ce150: int = 0) -> dict[str, Any]:
     """All figures of ``smric bench sim`` as a dict (``echo`` gets progress notes).
 
     Parameters
@@ -332,6 +396,8 @@ def run(n_steps: int = N_STEPS, repeats: int = 5, reference: Path | None = None,
         Another C reference with the same interface (default: the packaged one).
     libm_batch
         Also time each batch with libm's sines (when it ran with libmvec's).
+    ce150
+        Helicopters in the CE 150 batch (0: no CE 150 figures).
     """
     import numba
 
@@ -353,6 +419,11 @@ def run(n_steps: int = N_STEPS, repeats: int = 5, reference: Path | None = None,
         result["bits_equal_c"] = bool(np.array_equal(np.array(ours["final"]), np.array(c["final"])))
     if n_steps == N_STEPS:
         result["max_diff_vs_published"] = float(np.max(np.abs(np.array(ours["final"]) - REFERENCE_FINAL_RK4)))
+    say("timing Controller.step of the example's ric-ismc from Python ...")
+    result["tick"] = time_tick(n=max(2000, 4000 * repeats))
+    if ce150 > 0:
+        say(f"CE 150: one helicopter over 60 s, and a batch of {ce150} over 60 s ...")
+        result["ce150"] = time_ce150(ce150)
     say("timing sines (libm, libmvec) ...")
     result["sines"] = time_sines()
     if batch > 0:
@@ -407,6 +478,15 @@ def format_lines(r: dict[str, Any]) -> list[str]:
                          f"RK4 plant-steps/s, {b['plant_steps_per_s_per_core'] / 1e6:.3g} M/s per core"
                          + (f"; a plant-step on one core takes {1e6 / b['plant_steps_per_s_per_core'] / c_us:.3g}x "
                             "a C trajectory step" if c_us else ""))
+    if "tick" in r:
+        tk = r["tick"]
+        lines.append(f"Controller.step from Python ({tk['controller']} on {tk['config']}, the real-time update): "
+                     f"median {tk['median_us']:.3g} us, p99 {tk['p99_us']:.3g} us over {tk['ticks']} ticks")
+    if "ce150" in r:
+        h = r["ce150"]
+        lines.append(f"CE 150 (smric, 1 ms, encoders): one helicopter {h['single_realtime_factor']:.4g}x real time; "
+                     f"batch of {h['n_plants']} x {h['duration']:g} s: {h['heli_s_per_s_per_core']:.4g} "
+                     f"helicopter-s per wall s per core ({h['threads']} threads)")
     w = r.get("whole_sim")
     if w is not None:
         lines.append(f"whole smric sim: skipped ({w['skipped']})" if "skipped" in w

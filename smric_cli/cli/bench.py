@@ -57,9 +57,13 @@ def bench() -> None:
               help="Also time the batch on one thread, to show scaling [default: on; --quick: off].")
 @click.option("--whole-sim/--no-whole-sim", default=None,
               help="Time the default `smric sim` as a subprocess [default: on; --quick: off].")
+@click.option("--plant", "plants", type=click.Choice(["example", "ce150"]), multiple=True,
+              help="Plants to time: the example's reference workload always; ce150 adds one helicopter at 1 ms "
+                   "and a batch of perturbed helicopters (--quick: 100, else 1000).")
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON (notes still go to stderr).")
 def sim(quick: bool, steps: int, repeats: int | None, reference: Path | None, batch_size: int | None,
-        batch_duration: float | None, single_thread: bool | None, whole_sim: bool | None, as_json: bool) -> None:
+        batch_duration: float | None, single_thread: bool | None, whole_sim: bool | None, plants: tuple[str, ...],
+        as_json: bool) -> None:
     """Simulation speed: per-step time vs C, Monte Carlo throughput, whole `smric sim`.
 
     The full run takes several minutes (it says how long before it starts); --quick gives
@@ -79,10 +83,13 @@ def sim(quick: bool, steps: int, repeats: int | None, reference: Path | None, ba
     est = simbench.expected_seconds(steps, opts["repeats"], opts["batch"], opts["batch_duration"],
                                     opts["single_thread"], opts["whole_sim"], numba.get_num_threads(),
                                     opts["libm_batch"])
+    if "ce150" in plants:
+        est += (100 if quick else 1000) * 60.0 / 4000.0 + 30.0
     say(f"smric bench sim{' --quick' if quick else ''}: expected duration about {_duration(est)} with a warm "
         "numba cache (the first run after an install compiles for about a minute more)"
         + ("" if quick else "; --quick gives every figure in under a minute"))
-    result = simbench.run(n_steps=steps, reference=reference, echo=say, **opts)
+    ce150 = (100 if quick else 1000) if "ce150" in plants else 0
+    result = simbench.run(n_steps=steps, reference=reference, echo=say, ce150=ce150, **opts)
     if as_json:
         click.echo(json.dumps(result, indent=2))
     else:
