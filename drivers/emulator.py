@@ -94,7 +94,8 @@ class CanEndpoint:
         self.device = device
 
     def poll_command(self) -> np.ndarray | None:
-        return self.device.command()  # type: ignore[no-any-return]
+        u = self.device.command()
+        return u if self.device.state == "run" else None  # no live command: boot, watchdog, host stopping
 
     def send_sample(self, seq: int, raw: np.ndarray, status: int) -> None:
         self.device.publish(int(raw[0]), int(raw[1]), status)

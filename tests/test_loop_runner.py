@@ -89,7 +89,7 @@ class RecordingTransport(Transport):
             os.kill(os.getpid(), signal.SIGINT)
         if self.inject.get("kbd") == n:
             raise KeyboardInterrupt
-        if n >= self.inject.get("freeze", 10**9):
+        if n >= self.inject.get("freeze", 10**9) or n < self.inject.get("first_sample", 0):
             return  # no fresh data
         sample.raw[0] = math.nan if self.inject.get("nan_raw") == n else self.pos * 1000.0
         sample.raw[1] = 0.0
@@ -337,3 +337,21 @@ def test_keyboard_interrupt_while_sleeping() -> None:
     res = runner.run()
     assert_safe_stop(tr, sink, res, StopReason.INTERRUPT)
     assert len(sink.rows) == 20 and col(sink, "tick")[-1] == 19  # no half row for a tick that never ran
+
+
+def test_law_waits_for_the_first_sample() -> None:
+    runner, tr, sink, ctl = make(first_sample=2)
+    res = runner.run()
+    assert res.reason is StopReason.END and len(sink.rows) == N
+    m0 = col(sink, "m_0")
+    assert np.isnan(m0[:2]).all() and np.isfinite(m0[2:]).all()
+    assert col(sink, "u_0")[:2].tolist() == [0.0, 0.0]
+    assert ctl.n == N - 2  # the law ran only on readings
+    assert np.all(col(sink, "fault")[:2].astype(int) & FAULT_STALE)
+
+
+def test_no_sample_at_all_is_the_watchdog() -> None:
+    runner, tr, sink, ctl = make(first_sample=10**6)
+    res = runner.run()
+    assert_safe_stop(tr, sink, res, StopReason.WATCHDOG)
+    assert ctl.n == 0 and all(w == SAFE for w in tr.writes)

@@ -70,7 +70,9 @@ def test_envelope_inside_the_stops_with_margin() -> None:
     assert s.config.envelope == {"theta": pytest.approx((math.radians(45), math.radians(135))),
                                  "psi": pytest.approx((-math.radians(130), math.radians(130)))}
     inside = math.radians(45) + DEFAULT_MARGIN + 1e-6
-    assert s.check_measurement(np.array([inside, 0.0]), 0.0) is None
+    assert s.check_measurement(np.array([math.radians(45), 0.0]), 0.0) is None  # at rest on the stop: not armed
+    assert s.faults & FAULT_LIMIT
+    assert s.check_measurement(np.array([inside, 0.0]), 0.0) is None  # lifted off: armed
     assert s.check_measurement(np.array([math.radians(48), 0.0]), 1.0) is StopReason.ENVELOPE
     assert "theta" in s.detail and "envelope" in s.detail
     assert s.check_measurement(np.array([math.pi / 2, math.radians(127)]), 1.0) is StopReason.ENVELOPE
@@ -81,6 +83,10 @@ def test_envelope_inside_the_stops_with_margin() -> None:
 def test_envelope_from_config_and_off() -> None:
     s = ce150_safety(envelope={"theta": [1.0, 2.0]}, margin=0.1)
     assert s.env_lo == (1.1,) and s.env_hi == (1.9,)
+    assert s.check_measurement(np.array([1.5, 0.0]), 0.0) is None
+    assert s.check_measurement(np.array([2.0, 0.0]), 0.1) is StopReason.ENVELOPE
+    s.reset(0.0)
+    assert s.check_measurement(np.array([2.0, 0.0]), 0.0) is None  # reset disarms
     off = ce150_safety(envelope=False)
     assert off.check_measurement(np.array([0.0, 9.0]), 0.0) is None
 

@@ -277,7 +277,9 @@ def _cycle_over_emulator(rate: float, duration: float, rt: Mapping[str, Any], tr
         cfg, origin = resolve_config(None, "ce150", ())
         sim_cfg, sections = split_run_sections(cfg)
         run = build_run(sim_cfg, origin, None)
-        return full_cycle(rate, duration, rt, transport, {**port_args, "period": 1.0 / rate}, run, sections)
+        if transport == "serial":
+            port_args["period"] = 1.0 / rate
+        return full_cycle(rate, duration, rt, transport, port_args, run, sections)
     finally:
         proc.terminate()
         try:

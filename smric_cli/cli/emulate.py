@@ -49,10 +49,12 @@ def _stop_flags(plant: Any, params: Any) -> Any:
 @click.option("--freeze-at", type=float, default=None, help="Fault: sensor frozen from this time [s].")
 @click.option("--disconnect-at", type=float, default=None, help="Fault: the wire goes silent at this time [s].")
 @click.option("--fault-seed", type=int, default=0, help="Seed of the fault injection.")
+@click.option("--rt", "rt_all", is_flag=True, default=False,
+              help="Ask for the RT settings of `smric run --rt` for the device loop (each falls back).")
 def emulate(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], plant: str, controller: str | None,
             wire: str, can_mode: str, host: str, tcp_port: int, rate: float | None, watchdog_ms: float,
             drop: float, corrupt: float, delay: float, freeze_at: float | None, disconnect_at: float | None,
-            fault_seed: int) -> None:
+            fault_seed: int, rt_all: bool) -> None:
     """Emulate a plant behind a wire until Ctrl-C; prints what to give `smric run`.
 
     \b
@@ -110,14 +112,22 @@ def emulate(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], p
             click.echo(f"  smric run --plant {plant} --transport can --can-interface socketcand "
                        f"--can-channel {wdev.channel} --set transport.bus_options.host='\"{h}\"' "
                        f"--set transport.bus_options.port={p_}")
-    emu = PlantEmulator(stepper, endpoint, period, watchdog_s=wd, stop_flags=_stop_flags(the_run.plant, sc.params))
+    from smric_cli.cli.run import RT_ALL
+    from smric_cli.loop.clock import MonotonicClock
+    from smric_cli.loop.rt import RtSession, RtSettings
+
+    rt_settings = RtSettings.from_mapping({**(RT_ALL if rt_all else {"gc": "freeze"}), **dict(sections.get("rt", {}))})
+    emu = PlantEmulator(stepper, endpoint, period, watchdog_s=wd, stop_flags=_stop_flags(the_run.plant, sc.params),
+                        clock=MonotonicClock(spin=rt_settings.spin))
     click.echo(f"emulating {plant} at {1.0 / period:g} Hz, watchdog {wd * 1e3:g} ms; Ctrl-C to stop", err=True)
     old = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             old[sig] = signal.signal(sig, lambda *_: emu.stop())
+    rt = RtSession(rt_settings)
     try:
-        emu.run()
+        with rt:
+            emu.run()
     finally:
         for sig, h_ in old.items():
             signal.signal(sig, h_)

@@ -134,7 +134,7 @@ def run(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], plant
                        ("port", port)):
         if value is not None:
             wire[key] = value
-    if transport != "sim":
+    if transport == "serial":  # the serial device is told its sample period in CONFIGURE
         wire.setdefault("period", 1.0 / rate if rate is not None else the_run.scenario.period)
     out = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{the_run.plant.name}-run"
     status = _status_printer(tuple(the_run.plant.outputs)) if show_status else None

@@ -5,6 +5,7 @@ One tick, top to bottom (:meth:`Runner._tick`)::
     stop flag set (Ctrl-C, SIGTERM)?          -> stop
     sample = transport.read()                 TransportError -> TRANSPORT
     safety.check_sample(sample, t)            NONFINITE, WATCHDOG
+    no fresh sample yet since the start?      -> safe output, row, next tick (the law waits)
     u = controller.step(t, dt, sample.raw, ref[k])   exception -> LAW
     safety.check_measurement(controller.m)    NONFINITE, ENVELOPE
     safety.limit_output(u, dt)                NONFINITE; saturation, slew
@@ -191,6 +192,7 @@ class Runner:
         self._k_prev = -1
         self._stage = -1  # -1 between ticks, else how far the current tick got (0 read, 1 law, 2 write, 3 row)
         self._flag: StopReason | None = None
+        self._have_sample = False
         self._detail = ""
         self._error = ""
         self._t_last = math.nan
@@ -310,6 +312,10 @@ class Runner:
         reason = safety.check_sample(sample, t)
         if reason is not None:
             return self._stopped(reason, k, t, faults | sample.faults)
+        if not self._have_sample:
+            if not sample.fresh:  # no reading yet: the law does not run on nothing; the watchdog bounds the wait
+                return self._waiting(k, t, faults | sample.faults | safety.faults)
+            self._have_sample = True
         ref = self.refs[k]
         try:
             u = ctl.step(t, dt, sample.raw, ref)
@@ -341,6 +347,21 @@ class Runner:
         self._stage = -1  # between ticks
         if self._wait_every and self.rows % self._wait_every == 0:
             self.sink.wait_for_space(60.0)  # type: ignore[attr-defined]
+        return None
+
+    def _waiting(self, k: int, t: float, faults: int) -> StopReason | None:
+        """A tick before the first fresh sample: safe output, a row without a law output."""
+        tr = self.transport
+        tr.write_safe()
+        self._fill(k, t, tr._sample, faults)  # noqa: SLF001 - the tick's own sample (stage 1: no law values)
+        try:
+            self.sink.append(self.row)
+        except Exception as exc:  # noqa: BLE001
+            self._detail = f"log: {exc}"
+            self._error = repr(exc)
+            return StopReason.LOG
+        self.rows += 1
+        self._stage = -1
         return None
 
     def _fill(self, k: int, t: float, sample: Sample | None, faults: int) -> None:

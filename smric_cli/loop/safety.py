@@ -6,7 +6,10 @@ Each tick the runner calls, in order:
    watchdog: no fresh sample for more than ``watchdog_periods`` periods of plant time (else
    ``WATCHDOG``).  A stale tick sets ``FAULT_STALE``.
 2. :meth:`Safety.check_measurement` — the law's measurement finite (``NONFINITE``) and every
-   enveloped signal inside ``[lo + margin, hi - margin]`` (else ``ENVELOPE``).
+   enveloped signal inside ``[lo + margin, hi - margin]`` (else ``ENVELOPE``).  A signal's
+   envelope arms once the signal has been inside it: a rig at rest starts on a mechanical stop
+   (the CE 150 on its lower one, 45 deg) and must be able to lift off; once inside, leaving
+   stops the run.  Outside and not yet armed, ticks carry ``FAULT_LIMIT``.
 3. :meth:`Safety.limit_output` — the control finite (``NONFINITE``), then saturation to
    ``[u_min, u_max]`` and the slew-rate limit ``|u_k - u_{k-1}| <= rate * dt``, in place.  A
    limited value sets ``FAULT_LIMIT`` (a normal event, not a stop).
@@ -191,6 +194,8 @@ class Safety:
         self.env_idx = tuple(names.index(n) for n in self.env_names)
         self.env_lo = tuple(config.envelope[n][0] + config.margin for n in self.env_names)
         self.env_hi = tuple(config.envelope[n][1] - config.margin for n in self.env_names)
+        #: Per enveloped signal: armed once it has been inside (a rig starts at rest on its lower stop).
+        self.env_armed = [False] * len(self.env_idx)
         self.watchdog = config.watchdog_periods * period
         self.u = np.zeros(self.n_u, dtype=np.float64)
         self.u_prev = np.full(self.n_u, np.nan)
@@ -208,6 +213,8 @@ class Safety:
         self.detail = ""
         self.stale_ticks = 0
         self.limited_ticks = 0
+        for j in range(len(self.env_armed)):
+            self.env_armed[j] = False
 
     def begin_tick(self) -> None:
         self.faults = 0
@@ -238,13 +245,17 @@ class Safety:
                 self.faults |= FAULT_NONFINITE
                 self.detail = f"measurement {i} is {m[i]} at t = {t:.6g} s"
                 return StopReason.NONFINITE
+        armed = self.env_armed
         for j in range(len(self.env_idx)):
             v = m[self.env_idx[j]]
             if v < self.env_lo[j] or v > self.env_hi[j]:
                 self.faults |= FAULT_LIMIT
-                self.detail = (f"{self.env_names[j]} = {v:.6g} left its envelope "
-                               f"[{self.env_lo[j]:.6g}, {self.env_hi[j]:.6g}] at t = {t:.6g} s")
-                return StopReason.ENVELOPE
+                if armed[j]:
+                    self.detail = (f"{self.env_names[j]} = {v:.6g} left its envelope "
+                                   f"[{self.env_lo[j]:.6g}, {self.env_hi[j]:.6g}] at t = {t:.6g} s")
+                    return StopReason.ENVELOPE
+            elif not armed[j]:
+                armed[j] = True
         return None
 
     def limit_output(self, u: np.ndarray, dt: float, t: float) -> StopReason | None:
