@@ -183,7 +183,8 @@ def test_closed_loop_over_a_real_wire(wire: Any) -> None:
         assert result.reason is StopReason.END, result.detail
         assert len(sink.rows) == n
         theta = np.array([r[layout.names.index("m_0")] for r in sink.rows])
-        assert theta[-1] > theta[0] + 0.02  # the emulated plant moved toward the reference
+        theta = theta[np.isfinite(theta)]  # the law waits for the first sample: NaN before it
+        assert theta.size > n // 2 and theta[-1] > theta[0] + 0.02  # the emulated plant moved toward the reference
         assert emu.counters["commands"] > n // 2
         # after the host's safe output and silence, the device's inputs are zero
         for _ in range(200):
