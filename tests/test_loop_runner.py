@@ -355,3 +355,13 @@ def test_no_sample_at_all_is_the_watchdog() -> None:
     res = runner.run()
     assert_safe_stop(tr, sink, res, StopReason.WATCHDOG)
     assert ctl.n == 0 and all(w == SAFE for w in tr.writes)
+
+
+def test_a_broken_status_display_does_not_stop_the_run() -> None:
+    def broken(_: LiveStatus) -> None:
+        raise BrokenPipeError(32, "Broken pipe")
+    runner, tr, sink, _ = make(n=100, status=broken)
+    runner.scheduler.idle_interval = 0.1
+    res = runner.run()
+    assert res.reason is StopReason.END and len(sink.rows) == 100
+    assert "status display stopped" in res.error

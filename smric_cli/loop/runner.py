@@ -479,7 +479,11 @@ class Runner:
 
     def _idle(self) -> None:
         assert self.status is not None
-        self.status(self.live_status())
+        try:
+            self.status(self.live_status())
+        except Exception as exc:  # noqa: BLE001 - a broken status display (closed pipe) must not stop the plant
+            self.scheduler.idle = None
+            self._error = self._error or f"status display stopped: {exc!r}"
 
 
 def format_status(s: LiveStatus, outputs: Sequence[str]) -> str:
