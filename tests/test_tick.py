@@ -89,3 +89,16 @@ def test_step_returns_its_own_view_and_reset_starts_again() -> None:
     assert u is ctl.u and np.all(np.isfinite(u))
     ctl.reset()
     assert ctl.k == 0 and not ctl.xc.any()
+
+
+def test_simulate_in_chunks_gives_the_bits_of_one_call() -> None:
+    cfg, origin = load_config("example")
+    cfg["sim"]["duration"] = 5.0
+    run = build_run(cfg, origin, "ric-ismc")
+    sensor = build_sensor(run.plant, {"kind": "encoders", "counts_per_rev": 2 ** 14, "delay": 3, "noise": 1e-4})
+    whole = simulate(run.plant, run.law, run.scenario, sensor=sensor)
+    seen: list[int] = []
+    parts = simulate(run.plant, run.law, run.scenario, sensor=sensor, progress=seen.append, chunk=777)
+    assert sum(seen) == len(whole.t) and len(seen) == -(-len(whole.t) // 777)
+    for a, b in ((whole.x, parts.x), (whole.u, parts.u), (whole.xc, parts.xc), (whole.m, parts.m)):
+        np.testing.assert_array_equal(a, b)

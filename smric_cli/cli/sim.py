@@ -115,7 +115,15 @@ def _single(run: "Run", out: Path) -> Path:
     from smric_cli.sim.engine import simulate
 
     _compile_notice(run)
-    resp = simulate(run.plant, run.law, run.scenario, sensor=run.sensor)
+    sc = run.scenario
+    n_rows = int(round(sc.duration / sc.period)) + 1
+    if n_rows * sc.substeps < 4_000_000:  # about a second or less: no bar
+        resp = simulate(run.plant, run.law, sc, sensor=run.sensor)
+    else:
+        with click.progressbar(length=n_rows, label=f"simulating {sc.duration:g} s, {run.law.name}",
+                               file=click.get_text_stream("stderr"), show_eta=True) as bar:
+            resp = simulate(run.plant, run.law, sc, sensor=run.sensor, progress=bar.update,
+                            chunk=max(1000, n_rows // 100))
     path = write_run(resp, out / f"{run.law.name}.parquet", run.config, run.report)
     click.echo(f"log: {path}  ({len(resp.t)} ticks, {run.law.name} on {run.plant.name})")
     if not resp.completed:

@@ -472,7 +472,6 @@ def {name}(k, t, dt, m, ref, xc, g, u_lo, u_hi{extra}):
     given = ""
     if lc.trig is not None:
         given = "\n\n\n" + law_step("LAW_STEP_GIVEN", "C_OUT_GIVEN(t, m, ref, xc, g, trig)", ", trig")
-    rb_alloc = f"    RB = np.zeros(({D + 1}, {s.nraw}))" if D else ""
     offs = np.cumsum([0, s.nm, s.nxc, s.nss, s.nu, s.nu])
     step_out = "\n".join(log("out", v, n, int(o), "    ", "") for v, n, o in
                          zip(("m", "xc", "ss", "ucmd", "u", "diag"), (s.nm, s.nxc, s.nss, s.nu, s.nu, s.nd), offs))
@@ -562,17 +561,21 @@ def ADVANCE(j0, r0, x, u, p, wtab, substeps, h):
 
 
 @_jit
-def sampled(x0, p, g, sp, wtab, rtab, ntab, substeps, h, needs_dx, u_lo, u_hi, X, M, UC, U, D, XC):
-    """The logged ZOH simulation: each tick read -> TICK -> hold u -> ADVANCE."""
+def sampled(k0, k1, st, RB, p, g, sp, wtab, rtab, ntab, substeps, h, needs_dx, u_lo, u_hi, X, M, UC, U, D, XC):
+    """The logged ZOH simulation, ticks ``k0 .. k1 - 1``: each tick read -> TICK -> hold u -> ADVANCE.
+
+    ``st`` = (x, held u, law states, sensor states) at tick ``k0``, updated in place for the next call
+    (``RB``: the sensor's delay line); the caller starts with ``st = (x0, 0...)``, so that a run in
+    chunks (progress, Ctrl-C) gives the bits of one call.  Returns the rows done (``k1`` or fewer).
+    """
     n_rows = X.shape[0]
     tc = h * substeps
-    x = {x0}
-    u = {zu}
-    xc = {zxc}
-    ss = {zss}
-{rb_alloc}
-    done = n_rows
-    for k in range(n_rows):
+    x = {_tup("st[{i}]", s.nx)}
+    u = {_tup("st[" + str(s.nx) + " + {i}]", s.nu)}
+    xc = {_tup("st[" + str(s.nx + s.nu) + " + {i}]", s.nxc)}
+    ss = {_tup("st[" + str(s.nx + s.nu + s.nxc) + " + {i}]", s.nss)}
+    done = k1
+    for k in range(k0, k1):
         t = k * tc
         j0 = k * substeps
         dx = RHS(t, x, u, {row_w('3 * j0')}, p) if needs_dx else {zx}
@@ -598,6 +601,10 @@ def sampled(x0, p, g, sp, wtab, rtab, ntab, substeps, h, needs_dx, u_lo, u_hi, X
         if not ({fin("x", s.nx)}):
             done = k + 1
             break
+{log("st", "x", s.nx, 0, "    ", "")}
+{log("st", "u", s.nu, s.nx, "    ", "")}
+{log("st", "xc", s.nxc, s.nx + s.nu, "    ", "")}
+{log("st", "ss", s.nss, s.nx + s.nu + s.nxc, "    ", "")}
     return done
 
 

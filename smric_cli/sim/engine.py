@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -175,7 +175,8 @@ def choose_loop(plant: Plant, law: ControlLaw, loop: str = "auto") -> str:
 
 
 def simulate(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "auto",
-             sensor: SensorModel | None = None) -> SimResponse:
+             sensor: SensorModel | None = None, progress: Callable[[int], None] | None = None,
+             chunk: int = 0) -> SimResponse:
     """Run ``law`` on ``plant`` for ``scenario`` with a sampled (ZOH) controller.
 
     The plant takes ``scenario.substeps`` RK4 steps of ``period / substeps`` per controller tick;
@@ -183,6 +184,9 @@ def simulate(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "aut
     the plant's own, :func:`smric_cli.sensors.build_sensor`) turns the state into the law's
     measurement; its host-side states are logged after the law's.  Deterministic; the ``loop``
     implementations give the same numbers (see :func:`choose_loop`).
+
+    ``progress(ticks)`` is called after each ``chunk`` of ticks (default: the whole run at once); the
+    numbers do not depend on the chunking, and a KeyboardInterrupt between chunks stops the run.
     """
     scenario.check(plant)
     sensor = build_sensor(plant) if sensor is None else sensor
@@ -205,10 +209,22 @@ def simulate(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "aut
     hi = np.array(plant.u_max, dtype=np.float64)
     x0 = np.asarray(scenario.x0, dtype=np.float64)
     needs_dx = law.needs_ydot if sensor.kind == "ideal" else sensor.needs_dx
+    run = codegen.loops_for(plant, law, sensor, compiled=which == "compiled").sampled
+    st = np.zeros(nx + nu + len(law.states) + len(sensor.states))
+    st[:nx] = x0
+    RB = np.zeros((sensor.delay + 1, len(sensor.raw_names)))
+    p, ntab = plant.kernel_params(scenario.params), sensor.noise_table(n_rows)
+    step = chunk if chunk > 0 else n_rows
+    done = 0
     with np.errstate(all="ignore"):
-        done = codegen.loops_for(plant, law, sensor, compiled=which == "compiled").sampled(
-            x0, plant.kernel_params(scenario.params), law.record, sensor.params, wtab, rtab,
-            sensor.noise_table(n_rows), scenario.substeps, h, needs_dx, lo, hi, X, M, UC, U, D, XC)
+        for k0 in range(0, n_rows, step):
+            k1 = min(n_rows, k0 + step)
+            done = run(k0, k1, st, RB, p, law.record, sensor.params, wtab, rtab, ntab, scenario.substeps, h,
+                       needs_dx, lo, hi, X, M, UC, U, D, XC)
+            if progress is not None:
+                progress(k1 - k0)
+            if done < k1:
+                break
     ok = done == n_rows
     message = "" if ok else f"state or control went non-finite at t = {done * scenario.period:.6g} s; " \
                             f"{done} of {n_rows} rows kept"
