@@ -123,6 +123,11 @@ class PlantEmulator:
         Monotonic clock (default: the real one).
     speed
         Plant seconds per wall second (``inf``: as fast as possible, for tests).
+    hold
+        Hold the plant at its initial state, with its clock stopped, until the first command arrives
+        (a rig held at its start pose until the controller runs): the host's run then starts from the
+        scenario's ``x0`` at plant time 0, as ``smric sim`` does.  ``False``: the plant evolves from the
+        start with its inputs zero (the CE 150 then falls onto its lower stop before the host connects).
 
     Attributes
     ----------
@@ -132,7 +137,7 @@ class PlantEmulator:
 
     def __init__(self, stepper: Any, endpoint: WireEndpoint, period: float, *, watchdog_s: float = 0.1,
                  stop_flags: Callable[[np.ndarray], int] | None = None, clock: Clock | None = None,
-                 speed: float = 1.0) -> None:
+                 speed: float = 1.0, hold: bool = True) -> None:
         if not watchdog_s >= 0:
             raise ValueError(f"watchdog_s must be >= 0, got {watchdog_s}")
         self.stepper = stepper
@@ -142,6 +147,7 @@ class PlantEmulator:
         self.stop_flags = stop_flags
         self.clock: Clock = clock or MonotonicClock()
         self.speed = speed
+        self.hold = hold
         n_u = len(stepper.u)
         self.u = np.zeros(n_u)
         self.safe = np.zeros(n_u)
@@ -182,7 +188,8 @@ class PlantEmulator:
         elif self.stop_flags is not None:
             status |= self.stop_flags(x)
         self.endpoint.send_sample(k, raw if finite else np.zeros_like(raw), status)
-        st.advance(self.u)
+        if not (self.hold and self.counters["commands"] == 0):  # held at x0 until the controller runs
+            st.advance(self.u)
         self.counters["ticks"] += 1
         return None
 

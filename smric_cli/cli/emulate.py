@@ -51,10 +51,13 @@ def _stop_flags(plant: Any, params: Any) -> Any:
 @click.option("--fault-seed", type=int, default=0, help="Seed of the fault injection.")
 @click.option("--rt", "rt_all", is_flag=True, default=False,
               help="Ask for the RT settings of `smric run --rt` for the device loop (each falls back).")
+@click.option("--start", type=click.Choice(["held", "free"]), default="held", show_default=True,
+              help="held: the plant waits at the config's x0, its clock stopped, until the first command (runs "
+                   "then start where `smric sim` starts); free: it evolves from the start with zero inputs.")
 def emulate(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], plant: str, controller: str | None,
             wire: str, can_mode: str, host: str, tcp_port: int, rate: float | None, watchdog_ms: float,
             drop: float, corrupt: float, delay: float, freeze_at: float | None, disconnect_at: float | None,
-            fault_seed: int, rt_all: bool) -> None:
+            fault_seed: int, rt_all: bool, start: str) -> None:
     """Emulate a plant behind a wire until Ctrl-C; prints what to give `smric run`.
 
     \b
@@ -118,6 +121,7 @@ def emulate(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], p
 
     rt_settings = RtSettings.from_mapping({**(RT_ALL if rt_all else {"gc": "freeze"}), **dict(sections.get("rt", {}))})
     emu = PlantEmulator(stepper, endpoint, period, watchdog_s=wd, stop_flags=_stop_flags(the_run.plant, sc.params),
+                        hold=start == "held",
                         clock=MonotonicClock(spin=rt_settings.spin))
     click.echo(f"emulating {plant} at {1.0 / period:g} Hz, watchdog {wd * 1e3:g} ms; Ctrl-C to stop", err=True)
     old = {}
