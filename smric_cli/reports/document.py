@@ -59,12 +59,27 @@ def text_table(labels: Sequence[str], metrics: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines + ["", FOOTNOTES[0]])
 
 
+def _rt_taken(rt: dict[str, Any] | None) -> str | None:
+    """The real-time settings of a run, one line each: what was asked and whether it took effect."""
+    if not rt:
+        return None
+    return "; ".join(f"{k}: {'on' if v.get('took_effect') else 'off'} ({v.get('detail', '')})" for k, v in rt.items()
+                     if isinstance(v, dict))
+
+
 def _meta_summary(run: Run) -> dict[str, Any]:
     m, c = run.meta, run.meta.get("controller") or {}
-    return {"file": str(run.path), "plant": (m.get("plant") or {}).get("name"), "controller": c.get("name"),
-            "gains": c.get("gains"), "estimates": c.get("estimates"), "transport": m.get("transport"),
-            "completed": m.get("completed"), "message": m.get("message"), "versions": m.get("versions"),
-            "rows": run.table.num_rows}
+    out = {"file": str(run.path), "plant": (m.get("plant") or {}).get("name"), "controller": c.get("name"),
+           "gains": c.get("gains"), "estimates": c.get("estimates"), "transport": m.get("transport"),
+           "completed": m.get("completed"), "message": m.get("message"), "versions": m.get("versions"),
+           "rows": run.table.num_rows}
+    if m.get("kind") == "run":  # a real-time run: how it stopped, what it saw, how the machine was set up
+        stop = m.get("stop") or {}
+        out.update({"stop": f"{stop.get('reason')} (exit {stop.get('exit_code')}): {stop.get('detail', '')}"
+                            + (" - safe output written" if stop.get("safe_output_written") else ""),
+                    "faults seen": m.get("faults_seen"), "counters": m.get("counters"),
+                    "loop": m.get("loop_stats"), "rt settings": _rt_taken(m.get("rt"))})
+    return out
 
 
 def render_html(runs: Sequence[Run], metrics: Sequence[dict[str, Any]], images: Sequence[Path],
