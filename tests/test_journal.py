@@ -296,7 +296,7 @@ def test_check_writable(tmp_path: Path) -> None:
     (tmp_path / "file").write_text("x")
     with pytest.raises(LogWriteError, match="exists and is not a folder"):
         check_writable(tmp_path / "file")
-    with pytest.raises(LogWriteError, match="cannot be created"):
+    with pytest.raises(LogWriteError, match="cannot create the folder"):
         check_writable(tmp_path / "file" / "sub")
     with pytest.raises(LogWriteError, match="MiB free, the log needs about"):
         check_writable(tmp_path, need_bytes=1 << 62)
@@ -314,8 +314,8 @@ def test_read_only_folder_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyP
     def refuse(*a: Any, **k: Any) -> None:
         raise PermissionError(errno.EACCES, "Permission denied")
 
-    monkeypatch.setattr(tempfile, "NamedTemporaryFile", refuse)  # root ignores chmod, so refuse here
-    with pytest.raises(LogWriteError, match="not writable .Permission denied.; give a writable --out"):
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)  # root ignores chmod, so refuse here
+    with pytest.raises(LogWriteError, match="cannot write in the folder .* .Permission denied.*give a writable --out"):
         check_writable(tmp_path)
 
 

@@ -91,6 +91,10 @@ def sim(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], plant
     if mc["n"] > 0:
         cfg["monte_carlo"] = {k: v for k, v in mc.items() if v is not None}  # what the logs store is what ran
     runs = [build_run(cfg, origin, n) for n in names]
+    from smric_cli.sim.engine import check_run_size
+
+    for r in runs:  # every run's memory before the first one starts
+        check_run_size(r.plant, r.law, r.scenario, r.sensor)
     out = check_writable(out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{runs[0].plant.name}")
     if make_report:
         from smric_cli.reports.output import prepare_output_dir

@@ -100,22 +100,12 @@ def check_writable(folder: str | Path, need_bytes: int = 0) -> Path:
     LogWriteError
         The folder cannot be created, is not a folder, cannot be written, or lacks the space.
     """
-    folder = Path(folder)
+    from smric_cli.reports.output import OutputDirError, prepare_output_dir
+
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except FileExistsError:
-        raise LogWriteError(f"log folder {folder}: exists and is not a folder (give another --out)") from None
-    except OSError as exc:
-        raise LogWriteError(f"log folder {folder}: cannot be created ({exc.strerror or exc}); "
-                            "give a writable --out") from None
-    try:
-        with tempfile.NamedTemporaryFile(dir=folder, prefix=".smric-write-test-") as probe:
-            probe.write(b"smric")
-            probe.flush()
-            os.fsync(probe.fileno())
-    except OSError as exc:
-        raise LogWriteError(f"log folder {folder}: not writable ({exc.strerror or exc}); "
-                            "give a writable --out") from None
+        folder = prepare_output_dir(folder, f"log folder {folder}", fsync=True)
+    except OutputDirError as exc:
+        raise LogWriteError(f"{exc}; give a writable --out") from None
     free = shutil.disk_usage(folder).free
     if free < need_bytes + SPARE_BYTES:
         raise LogWriteError(f"log folder {folder}: only {free / 2**20:.1f} MiB free, the log needs about "

@@ -1,4 +1,4 @@
-"""The output folder of a report (or a run), checked before any work is done."""
+"""An output folder (of a report, a simulation's or a run's logs), checked before any work is done."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ class OutputDirError(SmricError, OSError):
     """An output folder that cannot be created or written."""
 
 
-def prepare_output_dir(path: str | Path, where: str) -> Path:
+def prepare_output_dir(path: str | Path, where: str, fsync: bool = False) -> Path:
     """Create ``path`` (with parents) and prove it writable by creating and removing a file in it.
 
     Parameters
@@ -25,6 +25,8 @@ def prepare_output_dir(path: str | Path, where: str) -> Path:
     where
         What named it, for the message: the flag the user typed (``--out``), or e.g.
         ``"the default report folder"``.
+    fsync
+        Also write, fsync and remove a probe file (a log folder must take real writes).
 
     Raises
     ------
@@ -43,8 +45,13 @@ def prepare_output_dir(path: str | Path, where: str) -> Path:
         raise OutputDirError(f"{where}: {path} exists and is not a folder")
     try:
         fd, probe = tempfile.mkstemp(dir=path, prefix=".smric-write-test-")
-        os.close(fd)
-        os.unlink(probe)
+        try:
+            if fsync:
+                os.write(fd, b"smric")
+                os.fsync(fd)
+        finally:
+            os.close(fd)
+            os.unlink(probe)
     except OSError as exc:
         raise OutputDirError(f"{where}: cannot write in the folder {path} ({exc.strerror or exc}); nothing was "
                              "computed") from None

@@ -132,6 +132,18 @@ def check_table_size(n_bytes: float, what: str, where: str = "sim.duration") -> 
                           "shorten the run, lengthen the controller period or use fewer substeps", where)
 
 
+def check_run_size(plant: Plant, law: ControlLaw, scenario: Scenario, sensor: SensorModel | None = None) -> None:
+    """:func:`check_table_size` for what :func:`simulate` would allocate (call it before any work)."""
+    sensor = build_sensor(plant) if sensor is None else sensor
+    n_rows = int(round(scenario.duration / scenario.period)) + 1
+    n_steps = (n_rows - 1) * scenario.substeps
+    logged = (plant.n_states + len(sensor.measurements) + 2 * len(plant.inputs) + len(law.diagnostics)
+              + len(law.states) + len(sensor.states) + len(sensor.raw_names))
+    check_table_size(8.0 * ((3 * n_steps + 1) * len(scenario.disturbances)
+                            + n_rows * (3 * len(scenario.references) + logged)),
+                     f"{scenario.duration:g} s at a period of {scenario.period:g} s and {scenario.substeps} substeps")
+
+
 def sampled_tables(scenario: Scenario, n_logged: int = 0) -> tuple[np.ndarray, np.ndarray, int, float]:
     """Disturbances at every RK4 stage and references at every tick, for the sampled loops.
 
@@ -194,8 +206,8 @@ def simulate(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "aut
         raise ConfigError("a logged simulation needs a controller period > 0 (0 is for benchmarks)",
                           "controller.period")
     nu, nx = len(plant.inputs), plant.n_states
-    wtab, rtab, n_rows, h = sampled_tables(scenario, nx + len(sensor.measurements) + 2 * nu + len(law.diagnostics)
-                                           + len(law.states) + len(sensor.states) + len(sensor.raw_names))
+    check_run_size(plant, law, scenario, sensor)
+    wtab, rtab, n_rows, h = sampled_tables(scenario)
     n_steps = (n_rows - 1) * scenario.substeps
     t = np.arange(n_rows) * scenario.period
     X = np.zeros((n_rows, nx))
