@@ -8,6 +8,8 @@ of the same study.  See ``docs/ce150-design.md`` for the commands that make ever
 from __future__ import annotations
 
 import json
+
+import numpy as np
 from pathlib import Path
 from typing import Any
 
@@ -100,3 +102,76 @@ def printed_cmd(config: str, sets: tuple[str, ...], out: Path | None) -> None:
         free = next(c for c in cases if not c.lags and c.wind_nm == 0 and c.eta2 == lag.eta2)
         st.plot_printed(lag.resp, free.resp, str(out / "ce150-printed.png"))
         click.echo(f"wrote {out / 'ce150-printed.png'}", err=True)
+
+
+@ce150.command("tune")
+@click.option("--controller", type=click.Choice(["smric", "ric-ismc", "ndob-ismc"]), required=True)
+@click.option("--config", default="ce150", show_default=True, help="The scenario tuned for (the bar).")
+@click.option("--budget", type=int, default=120, show_default=True, help="Evaluations (the start point's included).")
+@click.option("--seeds", type=int, default=64, show_default=True, help="Training plants: seeds 1000..1000+N-1.")
+@click.option("--rng-seed", type=int, default=0, show_default=True, help="Seed of the search itself.")
+@click.option("--from-config", "from_config", is_flag=True,
+              help="Start from the config's gains instead of the common start point.")
+@click.option("--write", "write", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="Config file to write with the tuned gains.")
+@_SET
+def tune_cmd(controller: str, config: str, budget: int, seeds: int, rng_seed: int, from_config: bool,
+             write: Path, sets: tuple[str, ...]) -> None:
+    """Seeded (1+1) random search on the training plants; writes the tuned config."""
+    from smric_cli.studies import ce150 as st
+
+    cfg, _ = st.study_config(config, sets)
+    cfg = st.with_gains(cfg, controller)
+    start = st.config_to_point(cfg, controller) if from_config else None
+    res = st.tune(cfg, controller, _seeds(seeds, 1000), budget, start=start, rng_seed=rng_seed,
+                  log=lambda s: click.echo(s, err=True))
+    tuned = st.point_to_config(cfg, controller, res.best)
+    tuned["controllers"] = {controller: tuned["controllers"][controller]}
+    tuned["description"] = f"CE 150: {controller} tuned by `smric study ce150 tune` ({budget} evaluations, " \
+                           f"training seeds 1000..{999 + seeds}, search seed {rng_seed})"
+    header = (f"Written by: smric study ce150 tune --controller {controller} --config {config} --budget {budget} "
+              f"--seeds {seeds} --rng-seed {rng_seed}{' --from-config' if from_config else ''}\n"
+              f"Training score {res.best_score:.3f}: {res.best_pass} of {seeds} training plants pass the bar.")
+    write.write_text(st.to_toml(tuned, header), encoding="utf-8")
+    click.echo(f"{controller}: {res.best_pass}/{seeds} training plants pass; wrote {write}")
+
+
+@ce150.command("compare")
+@click.option("--smric", "c_smric", default="ce150-tuned-smric", show_default=True, help="I-SMRIC config.")
+@click.option("--ric-ismc", "c_ric", default="ce150-ric-ismc", show_default=True, help="RIC-ISMC config.")
+@click.option("--ndob-ismc", "c_ndob", default="ce150-ndob-ismc", show_default=True, help="NDOB-ISMC config.")
+@click.option("--seeds", type=int, default=100, show_default=True, help="Test plants: seeds 0..N-1.")
+@_OUT
+def compare_cmd(c_smric: str, c_ric: str, c_ndob: str, seeds: int, out: Path | None) -> None:
+    """Step metrics and pass rates of the three laws (and I-SMRIC at 0.7 beta) under uncertainty and the bar."""
+    from smric_cli.studies import ce150 as st
+
+    cfgs = {"I-SMRIC": st.study_config(c_smric)[0], "RIC-ISMC": st.study_config(c_ric)[0],
+            "NDOB-ISMC (β)": st.study_config(c_ndob)[0]}
+    cfgs["I-SMRIC (0.7 β)"] = st.beta_variant(cfgs["I-SMRIC"], cfgs["NDOB-ISMC (β)"])
+    groups: dict[str, list[Any]] = {}
+    text = ""
+    for cond, make in st.CONDITIONS.items():
+        groups[cond] = [st.step_table(make(c), _seeds(seeds), label) for label, c in cfgs.items()]
+        text += f"\n### {cond}\n\n" + st.compare_markdown(groups[cond])
+    nums = {cond: {t.label: {"pass": t.n_pass, **{f"{m}_{'theta' if a == 0 else 'psi'}":
+                                                   float(np.nanmedian(t.values[a][m])) for a in (0, 1)
+                                                   for m in st.METRICS}} for t in ts} for cond, ts in groups.items()}
+    _emit(out, "compare", text, nums)
+    if out is not None:
+        st.plot_compare(groups, str(out / "ce150-compare.png"))
+        click.echo(f"wrote {out / 'ce150-compare.png'}", err=True)
+
+
+@ce150.command("q")
+@click.option("--config", default="ce150-printed", show_default=True, help="The printed design (lead RIC).")
+@_OUT
+def q_cmd(config: str, out: Path | None) -> None:
+    """Closed-loop Q-filter equivalence: tau_dis_hat/d against Q(jw), and the lead's phase, over a sweep."""
+    from smric_cli.studies import ce150 as st
+
+    pts = st.q_sweep(st.study_config(config)[0])
+    nums = [{"axis": p.axis, "w": p.w, "T": p.T, "gain": abs(p.measured), "phase_deg": float(np.degrees(np.angle(p.measured))),
+             "gain_Q": abs(p.theory), "phase_Q_deg": float(np.degrees(np.angle(p.theory))),
+             "lead_phase_deg": float(np.degrees(np.angle(p.lead)))} for p in pts]
+    _emit(out, "q", st.q_markdown(pts), nums)

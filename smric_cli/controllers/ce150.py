@@ -117,11 +117,6 @@ def _lag_command(w_des: float, m: float, w: float, T: float, tc: float, on: bool
 
 
 @inline
-def _sat1(u: float) -> float:
-    return min(max(u, -1.0), 1.0)
-
-
-@inline
 def _known_torques(g: Record, m: Vec, w1: float) -> tuple[float, float]:
     """``tau_nom`` without the reaction torque: what the nominal model says the motors must also supply."""
     if not g.nominal:
@@ -186,12 +181,13 @@ def output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: Record) -> tuple[Vec, Ve
     kn = _known_torques(g, m, xc[7])
     tau1 = teq1 + kn[0] + dh1 + tv1
     wd1 = rotor_inverse(tau1, n.a1, n.b1)
-    u1 = _sat1(_lag_command(wd1, xc[6], xc[7], n.T1, g.tc1, g.lag_compensation))
+    # unclipped: the loop clips to [-1, 1] (and counts it); the observer sees the applied u
+    u1 = _lag_command(wd1, xc[6], xc[7], n.T1, g.tc1, g.lag_compensation)
     tau2 = teq2 + kn[1] + dh2 + tv2
     if g.nominal:
         tau2 += reaction_torque(xc[10], u1, n)  # the tail also carries the main rotor's reaction
     wd2 = rotor_inverse(tau2, n.a2, n.b2)
-    u2 = _sat1(_lag_command(wd2, xc[8], xc[9], n.T2, g.tc2, g.lag_compensation))
+    u2 = _lag_command(wd2, xc[8], xc[9], n.T2, g.tc2, g.lag_compensation)
     return (u1, u2, 0.0), (sig1, sig2, dh1, dh2, 0.5 * (sig1 * sig1 + sig2 * sig2), wd1, wd2)
 
 
@@ -267,12 +263,12 @@ def _build(name: str, est: Estimator) -> Any:
 
 
 #: Lag-aware defaults (docs/ce150-design.md §3: `smric study ce150 tune`, stages 1-2 for smric); the printed design is configs/ce150-printed.toml.
-_COMMON = {"lam_theta": 2.743, "lam_psi": 1.404, "gam_theta": 2.319, "gam_psi": 0.4928, "eta2_theta": 2.349,
-           "eta2_psi": 3.671, "phi_theta": 0.4261, "phi_psi": 0.3732, "tc_main": 0.0749, "tc_tail": 0.040}
+_COMMON = {"lam_theta": 3.0, "lam_psi": 1.0, "gam_theta": 4.5, "gam_psi": 0.25, "eta2_theta": 3.369,
+           "eta2_psi": 3.960, "phi_theta": 1.084, "phi_psi": 0.423, "tc_main": 0.070, "tc_tail": 0.058}
 
 SMRIC = ControllerSpec(
     name="smric", description="I-SMRIC (75): integral SMC with the phase-lead RIC (76), lag-aware options",
-    plants=("ce150",), gains={**_COMMON, "T_theta": 0.5967, "T_psi": 0.7443}, options=_OPTIONS, choices=_CHOICES,
+    plants=("ce150",), gains={**_COMMON, "T_theta": 1.135, "T_psi": 0.7692}, options=_OPTIONS, choices=_CHOICES,
     build_law=_build("smric", Estimator.LEAD))
 RIC_ISMC = ControllerSpec(
     name="ric-ismc", description="RIC-based I-SMC with a first-order Q filter (eta1 = 1/T_Q)", plants=("ce150",),

@@ -679,3 +679,48 @@ def q_markdown(points: Sequence[QPoint]) -> str:
                     f"| {abs(q):.4f} | {math.degrees(np.angle(p.measured)):.1f} | {math.degrees(np.angle(q)):.1f} "
                     f"| {math.degrees(np.angle(p.lead)):.2f} | {float(lead_phase_deg(p.w, p.T)):.2f} |")
     return "\n".join(rows) + "\n"
+
+
+# ------------------------------------------------------------------------------ comparison (Fig. 5/6)
+
+LAWS = ("smric", "ric-ismc", "ndob-ismc")
+CONDITIONS = {"uncertainty": lambda c: with_wind(without_ballast(c), 0.0), "bar": lambda c: c}
+
+
+def beta_variant(smric_cfg: Mapping[str, Any], ndob_cfg: Mapping[str, Any], factor: float = 0.7) -> dict[str, Any]:
+    """I-SMRIC with its switching gains set to ``factor`` times NDOB-ISMC's (``beta`` = eta2)."""
+    g = build_run(dict(ndob_cfg), "study", "ndob-ismc").law.gains
+    return with_gains(smric_cfg, "smric", {"eta2_theta": factor * g["eta2_theta"], "eta2_psi": factor * g["eta2_psi"]})
+
+
+def compare_markdown(tables: Sequence[StepTable]) -> str:
+    """Medians [IQR] of every step metric per configuration, one column each."""
+    rows = ["| metric | " + " | ".join(t.label for t in tables) + " |", "|---|" + "---|" * len(tables),
+            f"| pass (of {len(tables[0].seeds)}) | " + " | ".join(f"**{t.n_pass}**" for t in tables) + " |"]
+    units = {"rise": "s", "settling": "s", "overshoot": "%", "sse": "deg", "rms": "deg"}
+    for axis, name in ((0, "θ"), (1, "ψ")):
+        for m in METRICS:
+            rows.append(f"| {m} {name} [{units[m]}] | " + " | ".join(t.cell(axis, m) for t in tables) + " |")
+    return "\n".join(rows) + "\n"
+
+
+def plot_compare(groups: Mapping[str, Sequence[StepTable]], path: str) -> None:
+    """Box plots of the step metrics per law, one row per condition."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [(0, "rise"), (0, "settling"), (0, "overshoot"), (0, "sse"), (1, "rise"), (1, "settling"),
+              (1, "overshoot"), (1, "rms")]
+    fig, ax = plt.subplots(len(groups), len(panels), figsize=(2.2 * len(panels), 3.2 * len(groups)), squeeze=False)
+    for r, (cond, tables) in enumerate(groups.items()):
+        for c, (axis, m) in enumerate(panels):
+            data = [t.values[axis][m][np.isfinite(t.values[axis][m])] for t in tables]
+            ax[r][c].boxplot(data, showfliers=False)
+            ax[r][c].set_xticks(range(1, len(tables) + 1), [t.label for t in tables], rotation=60, fontsize=6)
+            ax[r][c].set_title(f"{cond}: {m} {'θ' if axis == 0 else 'ψ'}", fontsize=8)
+            ax[r][c].tick_params(labelsize=6)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
