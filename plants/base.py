@@ -60,6 +60,8 @@ class Plant:
     param_type
         A ``NamedTuple`` class whose fields are :attr:`params`, in order: the cores then read
         parameters by name (``p.a_theta``); ``None``: they take the parameter vector.
+    units
+        Signal name -> unit (``"rad"``, ``"MU"``, ``"Nm"``) for the logs and reports; empty: dimensionless.
     """
 
     name: str
@@ -79,6 +81,7 @@ class Plant:
     sensed: tuple[int, ...] = ()
     sensor: Mapping[str, Any] = field(default_factory=dict)
     param_type: type | None = None
+    units: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not self.safe_output:

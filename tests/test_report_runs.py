@@ -28,3 +28,14 @@ def test_report_of_a_run_has_loop_timing_stop_reason_and_rt_settings(tmp_path: P
     res = runner.invoke(cli, ["report", str(tmp_path / "sim" / "ric-ismc.parquet"), "--out", str(tmp_path / "rs")])
     assert res.exit_code == 0 and not (tmp_path / "rs" / "lateness.png").exists()
     assert "| stop |" not in (tmp_path / "rs" / "report.md").read_text()
+
+
+def test_report_tables_carry_units(tmp_path: Path) -> None:
+    runner = CliRunner()
+    res = runner.invoke(cli, ["sim", "--config", "ce150", "--duration", "6", "--out", str(tmp_path), "--no-report"])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(cli, ["report", str(tmp_path / "smric.parquet"), "--out", str(tmp_path / "rep")])
+    assert res.exit_code == 0, res.output
+    md = (tmp_path / "rep" / "report.md").read_text()
+    for row in ("| theta IAE [rad*s] |", "| theta RMS [rad] |", "| u1 chattering [MU/s] |", "| theta rise_time [s] |"):
+        assert row in md, row

@@ -41,7 +41,16 @@ def comparison_rows(metrics: Sequence[dict[str, Any]]) -> list[tuple[str, list[s
     """
     flats = [flatten(m) for m in metrics]
     keys = list(dict.fromkeys(k for f in flats for k in f))
-    rows = [(k, [fmt(f.get(k)) for f in flats]) for k in keys]
+    units: dict[str, set[str]] = {}
+    for m in metrics:
+        for k, v in (m.get("units") or {}).items():
+            units.setdefault(k, set()).add(v)
+
+    def label(k: str) -> str:  # the unit, where every run agrees on it
+        u = units.get(k, set())
+        return f"{k} [{next(iter(u))}]" if len(u) == 1 else k
+
+    rows = [(label(k), [fmt(f.get(k)) for f in flats]) for k in keys]
     return [(k, cells) for k, cells in rows if not (k.startswith("loop ") and set(cells) == {"n/a"})]
 
 

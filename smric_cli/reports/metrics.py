@@ -340,7 +340,40 @@ def run_metrics(table: pa.Table, meta: dict[str, Any], *, onset: float | None = 
             cfg["sigma_tol"])},
         "timing": loop_timing(_col(table, "lateness"), _col(table, "compute_time"),
                               np.nan_to_num(fault).astype(np.int64)),
+        "units": metric_units(table),
     }
+
+
+def _unit_times(base: str, extra: str) -> str:
+    """``base`` times ``extra`` as a unit string (a dimensionless base gives ``extra`` alone)."""
+    if base in ("", "1"):
+        return extra
+    return f"{base}*{extra}" if extra else base
+
+
+def metric_units(table: pa.Table) -> dict[str, str]:
+    """``"group metric"`` -> unit, from the units in the log's field metadata (as :func:`flatten` keys them)."""
+    from smric_cli.logs.schema import units_of
+
+    unit = units_of(table.schema)
+    out: dict[str, str] = {}
+    for o in _names(table, "y_"):
+        b = unit.get(f"y_{o}", "")
+        sq = f"{b}^2" if b not in ("", "1") else ""
+        out.update({f"{o} IAE": _unit_times(b, "s"), f"{o} ISE": _unit_times(sq, "s"),
+                    f"{o} ITAE": _unit_times(b, "s^2"), f"{o} overshoot_pct": "%", f"{o} rise_time": "s",
+                    f"{o} settling_time": "s"})
+        for k in ("RMS", "max_abs_error", "overshoot_abs", "steady_state_error", "residual_max_abs_error"):
+            out[f"{o} {k}"] = b or "1"
+    for u in [n for n in _names(table, "u_") if not n.startswith("cmd_")]:
+        b = unit.get(f"u_{u}", "")
+        sq = f"{b}^2" if b not in ("", "1") else ""
+        out.update({f"{u} effort_u2": _unit_times(sq, "s"), f"{u} effort_abs": _unit_times(b, "s"),
+                    f"{u} chattering": f"{b}/s" if b not in ("", "1") else "1/s", f"{u} saturated_fraction": "1"})
+    out["sigma reaching_time"] = "s"
+    out.update({f"loop {k}": "s" for k in ("lateness_p50", "lateness_p99", "lateness_max", "compute_p50",
+                                           "compute_p99", "compute_max")})
+    return out
 
 
 def flatten(metrics: dict[str, Any]) -> dict[str, Any]:
