@@ -235,19 +235,44 @@ def _not_smric(name: str) -> Callable[[Mapping[str, float], Mapping[str, Any]], 
     def refuse(gains: Mapping[str, float], options: Mapping[str, Any]) -> dict[str, Any]:
         raise ConfigError(f"{name} compensates the disturbance with a nonlinear disturbance observer, which "
                           "Theorem 1 does not cover (it is about the SMRIC law (46)-(49)); checkable here: "
-                          f"{', '.join(n for n, f in REDUCTIONS.items() if not getattr(f, 'refuses', False))}",
-                          "--controller")
+                          f"{', '.join(_checkable())}", "--controller")
     refuse.refuses = True  # type: ignore[attr-defined]
     return refuse
 
 
-#: Built-in controller name -> ``(gains, options) -> check_theorem keyword arguments``.
-REDUCTIONS: dict[str, Callable[[Mapping[str, float], Mapping[str, Any]], dict[str, Any]]] = {
+def _ce150_terms(gains: Mapping[str, float], options: Mapping[str, Any], lead: bool) -> dict[str, Any]:
+    """The CE 150 laws in Theorem 1's terms (``smric_cli.controllers.ce150``): the integral surface (73) with
+    ``Lambda = (lam_theta, lam_psi)``, ``Gamma = (gam_theta, gam_psi)``, ``eta2`` per axis, ``k1 = k2 = 0``;
+    ``eta1`` the lead RIC ``K(s)/(a s) = (3 T s + 1)/(3 T^2 s (T s + 1))`` (``smric``) or the static
+    ``1/T_Q`` (``ric-ismc``).  Both are per axis, ``alpha``-scaled as (48) writes them."""
+    from plants.ce150.params import NOMINAL
+
+    if lead:
+        eta1: Any = {"type": "ric-lead", "a": [NOMINAL.a_theta, NOMINAL.I_psi],
+                     "T": [gains["T_theta"], gains["T_psi"]], "kappa": 1.0 / 3.0}
+    else:
+        eta1 = [1.0 / gains["TQ_theta"], 1.0 / gains["TQ_psi"]]
+    return {"n": 2, "eta1": _eta1(eta1, "eta1", 2), "eta2": [gains["eta2_theta"], gains["eta2_psi"]],
+            "Lambda": [gains["lam_theta"], gains["lam_psi"]], "Gamma": [gains["gam_theta"], gains["gam_psi"]],
+            "k1": 0.0, "k2": 0.0}
+
+
+#: Built-in controller name (or ``(plant, name)`` where a name serves several plants) ->
+#: ``(gains, options) -> check_theorem keyword arguments``.
+REDUCTIONS: dict[Any, Callable[[Mapping[str, float], Mapping[str, Any]], dict[str, Any]]] = {
     "ismc": lambda g, o: _ismc_terms(g, o, ric=False),
     "ric-ismc": lambda g, o: _ismc_terms(g, o, ric=True),
     "ndobc": _not_smric("ndobc"),
     "ndob-ismc": _not_smric("ndob-ismc"),
+    ("ce150", "smric"): lambda g, o: _ce150_terms(g, o, lead=True),
+    ("ce150", "ric-ismc"): lambda g, o: _ce150_terms(g, o, lead=False),
+    ("ce150", "ndob-ismc"): _not_smric("ndob-ismc"),
 }
+
+
+def _checkable() -> list[str]:
+    return [n if isinstance(n, str) else f"{n[1]} ({n[0]})" for n, f in REDUCTIONS.items()
+            if not getattr(f, "refuses", False)]
 
 
 def run_config_terms(doc: dict[str, Any], label: str, controller: str | None = None) -> tuple[dict[str, Any],
@@ -280,15 +305,17 @@ def run_config_terms(doc: dict[str, Any], label: str, controller: str | None = N
     spec.build(table.get("gains"), table.get("options"), where=f"{label}:controllers.{name}")  # validates
     gains = {**spec.gains, **{k: float(v) for k, v in (table.get("gains") or {}).items()}}
     options = {**spec.options, **(table.get("options") or {})}
-    reduce = getattr(spec, "theorem_terms", None) or REDUCTIONS.get(name)
+    plant = (doc.get("plant") or {}).get("name")
+    reduce = getattr(spec, "theorem_terms", None) or REDUCTIONS.get((plant, name)) or REDUCTIONS.get(name)
     if reduce is None:
         raise ConfigError(f"no Theorem 1 reduction is known for controller {name!r}; checkable: "
-                          f"{', '.join(n for n, f in REDUCTIONS.items() if not getattr(f, 'refuses', False))} "
+                          f"{', '.join(_checkable())} "
                           "(or write a check config with a [check] table)", where)
     terms = dict(reduce(gains, options))
     notes = [f"gains of {name} from {label} ({', '.join(f'{k} = {v:g}' for k, v in gains.items())})"]
     if options.get("switching", "sgn") != "sgn":
-        notes.append(f"switching = {options['switching']!r} (boundary layer phi = {options.get('phi')}): Theorem 1 "
+        phi = options.get("phi", ", ".join(f"{k} = {v:g}" for k, v in gains.items() if k.startswith("phi")))
+        notes.append(f"switching = {options['switching']!r} (boundary layer {phi}): Theorem 1 "
                      "is about sgn; inside the layer the switching term is weaker, so the verdict holds only "
                      "outside it (ultimate boundedness inside)")
     check = doc.get("check") or {}
