@@ -67,7 +67,13 @@ class WireEndpoint(Protocol):
 
 
 class SerialEndpoint:
-    """:class:`WireEndpoint` over :class:`drivers.serial.device.SerialDevice`."""
+    """:class:`WireEndpoint` over a serial device side.
+
+    Either :class:`drivers.serial.device.SerialDevice` (Python) or
+    :class:`drivers.serial.bridge.CBridgeDevice` (the C reference behind a pty).  Both report their
+    output whenever it changes, from the first poll on (zeros before any COMMAND); only outputs
+    after the first COMMAND are commands, so a held plant stays held through the handshake.
+    """
 
     def __init__(self, device: Any) -> None:
         self.device = device
@@ -75,7 +81,7 @@ class SerialEndpoint:
 
     def poll_command(self) -> np.ndarray | None:
         cmd = self.device.poll()
-        if cmd is None:
+        if cmd is None or not self.device.commands:  # boot, HELLO, CONFIGURE: no command yet
             return None
         self._u[:] = cmd.u
         return self._u

@@ -116,6 +116,10 @@ class WireDevice(abc.ABC):
             self._threads.append(th)
         return self
 
+    def thread_ids(self) -> list[int]:
+        """Native ids of the I/O and delay threads (the emulator raises them with its own RT priority)."""
+        return [th.native_id for th in self._threads if th.native_id is not None]
+
     def stop(self) -> None:
         """Stop serving and release the endpoint; safe to call twice."""
         if not self.started or self._stop.is_set():

@@ -77,6 +77,8 @@ class CBridgeDevice:
         self.state = DeviceState.IDLE
         self.period = 0.0
         self.watchdog = 0.0
+        self.commands = 0  # OUTPUT records carrying a new command seq: COMMAND frames applied
+        self._cmd_seq = 0
         self.disconnected = False
         self._ready = False
         deadline = time.monotonic() + start_timeout
@@ -86,6 +88,11 @@ class CBridgeDevice:
                 raise BridgeError(f"smric_serial_bridge did not start on {self.path}")
             select.select([self._out], [], [], 0.05)
             self._pump()
+
+    @property
+    def pid(self) -> int:
+        """Process id of the bridge (the emulator raises it with its own RT priority)."""
+        return self._proc.pid
 
     def _pump(self) -> None:
         try:
@@ -103,6 +110,9 @@ class CBridgeDevice:
             elif kind == _OUTPUT:
                 self.state = DeviceState(flags)
                 self._cmd = DeviceCommand((f0, f1, f2), seq, flags == DeviceState.SAFE)
+                if seq != self._cmd_seq:
+                    self._cmd_seq = seq
+                    self.commands += 1
             elif kind == _CONFIG:
                 self.period, self.watchdog = f0, f1
         del self._buf[:n]

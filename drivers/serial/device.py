@@ -377,6 +377,11 @@ class SerialDevice:
         return self.proto.state
 
     @property
+    def commands(self) -> int:
+        """COMMAND frames applied so far."""
+        return self.proto.commands
+
+    @property
     def period(self) -> float:
         """The sample period the host configured [s] (0 before CONFIGURE)."""
         return self.proto.period_us * 1e-6

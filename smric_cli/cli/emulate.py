@@ -7,6 +7,7 @@ import threading
 from typing import Any
 
 import click
+import numpy as np
 
 from smric_cli.cli.options import config_options, resolve_config
 from smric_cli.config import build_run
@@ -36,6 +37,9 @@ def _stop_flags(plant: Any, params: Any) -> Any:
 @click.option("--controller", default=None,
               help="Controller of the config (names the compiled plant module only; the emulator runs no law).")
 @click.option("--transport", "wire", type=click.Choice(["serial", "can"]), required=True, help="The wire.")
+@click.option("--device", "device_side", type=click.Choice(["python", "c"]), default="python", show_default=True,
+              help="serial: the device side speaking the protocol: Python, or the C reference (device_c/, "
+                   "compiled on first use) behind a pty.")
 @click.option("--can-mode", type=click.Choice(["slcan", "socketcand"]), default="slcan", show_default=True,
               help="CAN: an slcan adapter on a pty, or a socketcand server on loopback TCP.")
 @click.option("--host", default="127.0.0.1", show_default=True, help="socketcand: address to listen on.")
@@ -46,6 +50,9 @@ def _stop_flags(plant: Any, params: Any) -> Any:
 @click.option("--drop", type=float, default=0.0, help="Fault: probability a sample frame is dropped.")
 @click.option("--corrupt", type=float, default=0.0, help="Fault: probability a sample frame has a bit flipped.")
 @click.option("--delay", type=float, default=0.0, help="Fault: probability a sample frame is delayed.")
+@click.option("--duplicate", type=float, default=0.0, help="Fault: probability a sample frame is sent twice.")
+@click.option("--error-frame", type=float, default=0.0,
+              help="Fault: probability an error frame follows a frame (CAN over socketcand; slcan cannot carry one).")
 @click.option("--freeze-at", type=float, default=None, help="Fault: sensor frozen from this time [s].")
 @click.option("--disconnect-at", type=float, default=None, help="Fault: the wire goes silent at this time [s].")
 @click.option("--fault-seed", type=int, default=0, help="Seed of the fault injection.")
@@ -55,14 +62,15 @@ def _stop_flags(plant: Any, params: Any) -> Any:
               help="held: the plant waits at the config's x0, its clock stopped, until the first command (runs "
                    "then start where `smric sim` starts); free: it evolves from the start with zero inputs.")
 def emulate(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], plant: str, controller: str | None,
-            wire: str, can_mode: str, host: str, tcp_port: int, rate: float | None, watchdog_ms: float,
-            drop: float, corrupt: float, delay: float, freeze_at: float | None, disconnect_at: float | None,
+            wire: str, device_side: str, can_mode: str, host: str, tcp_port: int, rate: float | None, watchdog_ms: float,
+            drop: float, corrupt: float, delay: float, duplicate: float, error_frame: float, freeze_at: float | None, disconnect_at: float | None,
             fault_seed: int, rt_all: bool, start: str) -> None:
     """Emulate a plant behind a wire until Ctrl-C; prints what to give `smric run`.
 
     \b
     Examples:
       smric emulate --plant ce150 --transport serial
+      smric emulate --plant ce150 --transport serial --device c
       smric emulate --plant ce150 --transport can --can-mode slcan
       smric emulate --plant ce150 --transport can --can-mode socketcand --drop 0.01
     """
@@ -71,9 +79,15 @@ def emulate(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], p
     from smric_cli.sensors import build_sensor
     from smric_cli.sim.stepper import PlantStepper
 
-    for name, p in (("--drop", drop), ("--corrupt", corrupt), ("--delay", delay)):
+    for name, p in (("--drop", drop), ("--corrupt", corrupt), ("--delay", delay), ("--duplicate", duplicate),
+                    ("--error-frame", error_frame)):
         if not 0.0 <= p <= 1.0:
             raise ConfigError(f"must be a probability in [0, 1], got {p}", name)
+    if wire != "serial" and device_side != "python":
+        raise ConfigError("only the serial wire has a C device side", "--device")
+    if error_frame and not (wire == "can" and can_mode == "socketcand"):
+        raise ConfigError("error frames exist on CAN only, and of the emulated adapters only socketcand carries "
+                          "them; use --transport can --can-mode socketcand", "--error-frame")
     wd = number(watchdog_ms, "--watchdog-ms", positive=True) / 1000.0
     cfg, origin = resolve_config(config, plant, sets)
     sim_cfg, sections = split_run_sections(cfg)
@@ -86,21 +100,39 @@ def emulate(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], p
     sc = the_run.scenario
     stepper = PlantStepper(the_run.plant, the_run.law, sc.params, sc.x0, period, sc.substeps,
                            sc.disturbances, sensor)
+    # first calls load the compiled module: done here, not in the first ticks after the host's first command
+    stepper.raw()
+    stepper.advance(np.zeros(len(stepper.u)))
+    stepper.reset()
     cpr = int(sensor.counts_per_rev)
+    link_dir: str | None = None  # the C bridge's pty link lives in a folder of its own
     if wire == "serial":
         from drivers.serial.device import FaultConfig, SerialDevice, open_pty
 
-        master, _slave, path = open_pty()
-        dev = SerialDevice(master, counts_per_rev=cpr, sample_rate_hz=max(1, int(round(1.0 / period))),
-                           faults=FaultConfig(drop=drop, corrupt=corrupt, delay=delay, seed=fault_seed,
-                                              freeze_at=freeze_at, disconnect_at=disconnect_at))
+        sfaults = FaultConfig(drop=drop, corrupt=corrupt, delay=delay, duplicate=duplicate, seed=fault_seed,
+                              freeze_at=freeze_at, disconnect_at=disconnect_at)
+        rate_hz = max(1, int(round(1.0 / period)))
+        dev: Any
+        if device_side == "c":
+            import tempfile
+            from pathlib import Path
+
+            from drivers.serial.bridge import CBridgeDevice
+
+            link_dir = tempfile.mkdtemp(prefix="smric-emulate-")
+            path = str(Path(link_dir) / "ce150-serial")
+            dev = CBridgeDevice(path, counts_per_rev=cpr, sample_rate_hz=rate_hz, faults=sfaults)
+        else:
+            master, _slave, path = open_pty()
+            dev = SerialDevice(master, counts_per_rev=cpr, sample_rate_hz=rate_hz, faults=sfaults)
         endpoint: Any = SerialEndpoint(dev)
-        click.echo(f"serial: {path}")
+        click.echo(f"serial ({device_side} device): {path}")
         click.echo(f"  smric run --plant {plant} --transport serial --port {path}")
     else:
         from drivers.can import Ce150CanDevice, FaultConfig as CanFaults, SlcanDevice, SocketcandServer
 
-        faults = CanFaults(drop=drop, corrupt=corrupt, delay=delay, seed=fault_seed, freeze_at=freeze_at,
+        faults = CanFaults(drop=drop, corrupt=corrupt, delay=delay, duplicate=duplicate, error_frame=error_frame,
+                           seed=fault_seed, freeze_at=freeze_at,
                            disconnect_at=disconnect_at)
         wdev: Any = SlcanDevice(faults=faults) if can_mode == "slcan" else \
             SocketcandServer(faults=faults, host=host, port=tcp_port)
@@ -129,6 +161,10 @@ def emulate(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], p
         for sig in (signal.SIGINT, signal.SIGTERM):
             old[sig] = signal.signal(sig, lambda *_: emu.stop())
     rt = RtSession(rt_settings)
+    # the device side's own threads or process serve the wire: with a SCHED_FIFO plant loop they get
+    # SCHED_FIFO one step lower, else an ordinary process preempting them stalls the wire for a time slice
+    helpers = getattr(dev, "pid", None) if wire == "serial" else None
+    rt.helper_threads = [helpers] if helpers else (wdev.thread_ids() if wire == "can" else [])
     try:
         with rt:
             emu.run()
@@ -136,6 +172,10 @@ def emulate(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], p
         for sig, h_ in old.items():
             signal.signal(sig, h_)
         emu.close()
+        if link_dir is not None:
+            import shutil
+
+            shutil.rmtree(link_dir, ignore_errors=True)
     c = emu.counters
     click.echo(f"emulator stopped: {c['ticks']} ticks, {c['commands']} commands, "
                f"{c['watchdog_lapses']} watchdog lapses, {c['overruns']} overruns", err=True)

@@ -1,0 +1,434 @@
+"""End to end over the wires: a real ``smric emulate`` process, a real ``smric run``, the CE 150 scenario.
+
+Each test starts the emulator as a subprocess (``python -m smric_cli emulate --config ce150 ...``),
+waits (with a timeout, on its output) for the line naming the pty or the host:port, and runs the
+host against it: ``smric run`` as a subprocess for the closed-loop, pulled-cable and fault tests,
+through click's CliRunner for the bad-input tests.
+
+**Tolerance of the closed-loop comparison** (:data:`RMS_REL`, :data:`RMS_ABS`, :data:`MAX_REL`,
+:data:`MAX_ABS`, :data:`MEAN_U_ABS`).  The wire run and ``smric sim`` differ in three ways:
+
+1. one sample of transport delay: the emulator samples the plant, then advances it with the input
+   it holds, so the host's answer to sample ``k`` acts from tick ``k + 1`` -- the same as the
+   simulation's ZOH, plus the transit time of the frames (well under a period on a pty or loopback);
+2. real-time jitter: a late host tick or a late emulator tick (on a loaded 2-core runner, overruns of
+   a few ms; both loops skip missed ticks, so plant and host clocks drift apart by the skipped ticks);
+3. the start: the plant is held at ``x0`` until the first command, which is the host's safe output
+   during the ticks before its first sample (a few ms of zero input).
+
+Measured on this machine (AMD EPYC, 2 cores, load about 2 from other jobs; 8 s, warm-up 1 s):
+``smric sim`` RMS theta 0.0225 rad, psi 0.0065 rad, max|e| 0.0417 / 0.0211 rad, mean u1 0.554, u2 0.044;
+``smric sim --set sensor.delay=1`` (one extra sample of delay, the worst the wire adds) changes them by
+less than 0.001 rad (max|e| theta 0.0422); a serial run against the Python device gave RMS 0.0224 /
+0.0066, max 0.0411 / 0.0231, mean u 0.5545 / 0.0442.  Runs with overruns differ more in psi (the
+azimuth loop is the slower, more lightly damped one: a run with 65 overruns gave RMS psi 0.0101).
+So the bounds are: RMS within 30 % + 3 mrad, max|e| within 40 % + 10 mrad, mean u within 0.04 MU --
+several times what delay and jitter were measured to add, and far below what a broken wire gives
+(a plant that falls to its stop has RMS theta > 0.5 rad; a sign or scale error in the counts or
+the inputs diverges within a second).
+
+The host's sensor watchdog is set to 50 periods (``safety.watchdog_periods=50``, 50 ms) for these
+runs: the test is about the closed loop over the wire, and an ordinary (not SCHED_FIFO) process on a
+loaded CI runner can be preempted for a CFS time slice of 10-20 ms; the default 10 periods is the
+right value on a real rig with ``--rt``.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from smric_cli.kernels import HAVE_NUMBA
+
+pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="smric run ticks the compiled module")
+
+ROOT = Path(__file__).resolve().parents[1]
+DURATION = 8.0
+WARM_UP = 1.0
+RMS_REL, RMS_ABS = 0.30, 3e-3
+MAX_REL, MAX_ABS = 0.40, 10e-3
+MEAN_U_ABS = 0.04
+#: Host sensor watchdog for these runs (see the module docstring) [periods of 1 ms].
+WATCHDOG_PERIODS = 50
+START_TIMEOUT = 120.0  # the first emulator on a cold cache compiles the plant module
+HOST_SETS = ("--rt", "--set", f"safety.watchdog_periods={WATCHDOG_PERIODS}", "--set", "monte_carlo.n=0")
+
+
+# ---------------------------------------------------------------------- processes
+@dataclass
+class Emulator:
+    """A running ``smric emulate`` and the host arguments that reach it."""
+
+    proc: subprocess.Popen[str]
+    host_args: list[str]
+    lines: list[str]
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(15)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+def _reader(stream: object, q: queue.Queue[str | None]) -> None:
+    for line in stream:  # type: ignore[attr-defined]
+        q.put(line)
+    q.put(None)
+
+
+def start_emulator(wire: str, *args: str) -> Emulator:
+    """``smric emulate`` for ``wire`` (serial-python, serial-c, slcan, socketcand); waits for its address line."""
+    extra = {"serial-python": ["--transport", "serial"], "serial-c": ["--transport", "serial", "--device", "c"],
+             "slcan": ["--transport", "can", "--can-mode", "slcan"],
+             "socketcand": ["--transport", "can", "--can-mode", "socketcand"]}[wire]
+    proc = subprocess.Popen([sys.executable, "-m", "smric_cli", "emulate", "--config", "ce150", "--rt", *extra, *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=ROOT)
+    q: queue.Queue[str | None] = queue.Queue()
+    threading.Thread(target=_reader, args=(proc.stdout, q), daemon=True).start()
+    try:
+        first = q.get(timeout=START_TIMEOUT)
+    except queue.Empty:
+        proc.kill()
+        raise AssertionError(f"smric emulate printed nothing within {START_TIMEOUT:g} s") from None
+    if first is None:
+        proc.wait()
+        raise AssertionError(f"smric emulate exited with {proc.returncode} before printing its address")
+    where = first.split(": ", 1)[1].split()[0]
+    if wire.startswith("serial"):
+        host = ["--transport", "serial", "--port", where]
+    elif wire == "slcan":
+        host = ["--transport", "can", "--can-interface", "slcan", "--can-channel", where]
+    else:
+        h, port = where.rsplit(":", 1)
+        host = ["--transport", "can", "--can-interface", "socketcand", "--can-channel", "can0",
+                "--set", f'transport.bus_options.host="{h}"', "--set", f"transport.bus_options.port={port}"]
+    return Emulator(proc, host, [first])
+
+
+@pytest.fixture()
+def emulators() -> Iterator[list[Emulator]]:
+    """Emulators a test started; all stopped (by pid) at the end."""
+    started: list[Emulator] = []
+    yield started
+    for e in started:
+        e.stop()
+
+
+def run_host(emu: Emulator, out: Path, duration: float, *args: str) -> subprocess.CompletedProcess[str]:
+    """``smric run --config ce150`` against ``emu`` (a subprocess), to its end."""
+    cmd = [sys.executable, "-m", "smric_cli", "run", "--config", "ce150", "--duration", str(duration),
+           "--no-status", "--out", str(out), *emu.host_args, *HOST_SETS, *args]
+    return subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=duration + 120)
+
+
+def start_host(emu: Emulator, out: Path, duration: float, *args: str) -> subprocess.Popen[str]:
+    cmd = [sys.executable, "-m", "smric_cli", "run", "--config", "ce150", "--duration", str(duration),
+           "--no-status", "--out", str(out), *emu.host_args, *HOST_SETS, *args]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+
+
+# ---------------------------------------------------------------------- logs
+def table(path: Path) -> dict[str, np.ndarray]:
+    tab = pq.read_table(path)
+    return {c: tab.column(c).to_numpy(zero_copy_only=False) for c in tab.column_names}
+
+
+def meta(path: Path) -> dict[str, object]:
+    from smric_cli.logs.schema import META_KEY, loads
+
+    return loads(pq.read_schema(path).metadata[META_KEY])
+
+
+def metrics(path: Path) -> dict[str, float]:
+    """RMS and max |e| per output after the warm-up, mean u per input."""
+    t = table(path)
+    keep = t["t"] >= WARM_UP
+    out: dict[str, float] = {}
+    for y in ("theta", "psi"):
+        e = (t[f"y_{y}"] - t[f"ref_{y}"])[keep]
+        assert np.isfinite(e).all(), f"{path}: non-finite y_{y} after the warm-up"
+        out[f"rms_{y}"] = float(np.sqrt(np.mean(e ** 2)))
+        out[f"max_{y}"] = float(np.max(np.abs(e)))
+    for u in ("u1", "u2", "u3"):
+        out[f"mean_{u}"] = float(np.mean(t[f"u_{u}"][keep]))
+    return out
+
+
+@pytest.fixture(scope="module")
+def sim_metrics(tmp_path_factory: pytest.TempPathFactory) -> dict[str, float]:
+    """``smric sim`` of the same scenario and duration (Monte Carlo off), a subprocess as the runs are."""
+    out = tmp_path_factory.mktemp("sim")
+    res = subprocess.run([sys.executable, "-m", "smric_cli", "sim", "--config", "ce150", "--duration", str(DURATION),
+                          "--set", "monte_carlo.n=0", "--no-report", "--out", str(out)],
+                         capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert res.returncode == 0, res.stderr
+    return metrics(out / "smric.parquet")
+
+
+def assert_close(run: dict[str, float], sim: dict[str, float]) -> None:
+    for y in ("theta", "psi"):
+        assert abs(run[f"rms_{y}"] - sim[f"rms_{y}"]) <= RMS_REL * sim[f"rms_{y}"] + RMS_ABS, (y, run, sim)
+        assert abs(run[f"max_{y}"] - sim[f"max_{y}"]) <= MAX_REL * sim[f"max_{y}"] + MAX_ABS, (y, run, sim)
+    for u in ("u1", "u2", "u3"):
+        assert abs(run[f"mean_{u}"] - sim[f"mean_{u}"]) <= MEAN_U_ABS, (u, run, sim)
+
+
+WIRES = ["serial-python", "serial-c", "slcan", "socketcand"]
+
+
+# ---------------------------------------------------------------------- 1. closed loop = smric sim
+@pytest.mark.parametrize("wire", WIRES)
+def test_closed_loop_over_the_wire_matches_smric_sim(wire: str, tmp_path: Path, emulators: list[Emulator],
+                                                      sim_metrics: dict[str, float]) -> None:
+    emu = start_emulator(wire)
+    emulators.append(emu)
+    res = run_host(emu, tmp_path, DURATION)
+    assert res.returncode == 0, res.stderr
+    assert "stop: end (exit 0)" in res.stderr
+    log = tmp_path / "smric.parquet"
+    m = meta(log)
+    assert m["stop"]["reason"] == "end" and m["completed"] is True  # type: ignore[index]
+    got = metrics(log)
+    assert_close(got, sim_metrics)
+    t = table(log)
+    assert t["t"].size >= 0.9 * DURATION * 1000  # a few skipped ticks at most
+    wire_errors = [c for c in t if c.startswith("count_") and any(
+        k in c for k in ("crc", "cobs", "bad_length", "checksum", "wrong_dlc", "stale"))]
+    assert wire_errors and all(t[c][-1] == 0 for c in wire_errors), {c: t[c][-1] for c in wire_errors}
+
+
+# ---------------------------------------------------------------------- 2. pulled cable
+def _wait_for_rows(proc: subprocess.Popen[str], journal: Path, rows_bytes: int = 200_000) -> None:
+    """Until the run's journal holds some rows (the loop is running), or the run ended."""
+    deadline = time.monotonic() + START_TIMEOUT
+    while time.monotonic() < deadline and proc.poll() is None:
+        if journal.exists() and journal.stat().st_size > rows_bytes:
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"the run wrote no rows (exit {proc.poll()})")
+
+
+@pytest.mark.parametrize("wire", ["serial-python", "slcan"])
+def test_pulled_cable_ends_in_the_safe_output_within_the_watchdog(
+        wire: str, tmp_path: Path, emulators: list[Emulator]) -> None:
+    """SIGKILL the emulator mid-run.
+
+    The host stops at the first of: the port failing (serial: EIO on the pty, exit 7; CAN slcan: the
+    read errors or the device heartbeat lost, exit 7) and the sensor watchdog (no fresh sample for 50
+    periods = 50 ms, exit 4).  In log time, the stop row comes at most the watchdog time (plus one
+    period) after the last fresh sample.
+    """
+    emu = start_emulator(wire)
+    emulators.append(emu)
+    proc = start_host(emu, tmp_path, 60.0)
+    try:
+        _wait_for_rows(proc, tmp_path / "smric.arrows")
+        emu.proc.kill()  # the cable is pulled: no goodbye on the wire
+        emu.proc.wait(10)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode in (4, 7), err
+    stop_lines = [ln for ln in err.splitlines() if ln.startswith("stop: ")]
+    assert len(stop_lines) == 1 and ("watchdog" in stop_lines[0] or "transport" in stop_lines[0]), err
+    assert "Traceback" not in err
+    log = tmp_path / "smric.parquet"
+    t = table(log)  # complete and readable: finalised Parquet, no journal left
+    assert not (tmp_path / "smric.arrows").exists()
+    m = meta(log)
+    stop = m["stop"]  # type: ignore[index]
+    assert stop["reason"] in ("watchdog", "transport") and stop["exit_code"] == proc.returncode
+    assert stop["safe_output_written"] is True
+    assert all(t[f"u_{u}"][-1] == 0.0 for u in ("u1", "u2", "u3"))  # the last row holds the safe output
+    seq = t["seq"]
+    last_fresh = int(np.flatnonzero(np.diff(seq) != 0)[-1]) + 1
+    assert t["t"][-1] - t["t"][last_fresh] <= (WATCHDOG_PERIODS + 1) * 1e-3 + 1e-9, (t["t"][-1], t["t"][last_fresh])
+    assert t["t"][-1] < 60.0
+
+
+# ---------------------------------------------------------------------- 3. injected faults
+FAULTS = [
+    # wire, emulator flags, host settings (a limit), counter that shows it, exit, stop-line text
+    ("serial-python", ["--drop", "0.05"], ["--set", "transport.max_wire_errors=20"], "count_skipped_seq", 7,
+     "max_wire_errors=20"),
+    ("serial-python", ["--corrupt", "0.05"], ["--set", "transport.max_wire_errors=5"], "count_crc_errors", 7,
+     "max_wire_errors=5"),
+    ("serial-c", ["--delay", "0.05"], ["--set", "transport.max_wire_errors=5"], "count_stale_seq", 7,
+     "max_wire_errors=5"),
+    ("serial-python", ["--disconnect-at", "2"], [], "count_samples", 7, "device gone"),
+    ("slcan", ["--corrupt", "0.05"], [], "count_bad_checksum", 7, "bad_checksum"),
+    ("slcan", ["--freeze-at", "2"], ["--set", "transport.limits.counter_repeated=20"], "count_counter_repeated",
+     7, "counter_repeated"),
+    ("socketcand", ["--duplicate", "0.05"], ["--set", "transport.limits.counter_repeated=10"],
+     "count_counter_repeated", 7, "counter_repeated"),
+    ("socketcand", ["--error-frame", "0.05"], ["--set", "transport.limits.error_frames=10"], "count_error_frames",
+     7, "error_frames"),
+]
+
+
+@pytest.mark.parametrize(("wire", "flags", "limit", "counter", "code", "text"), FAULTS,
+                         ids=[f"{f[0]}{f[1][0]}" for f in FAULTS])
+def test_injected_fault_is_counted_and_past_its_limit_stops_safely(
+        wire: str, flags: list[str], limit: list[str], counter: str, code: int, text: str, tmp_path: Path,
+        emulators: list[Emulator]) -> None:
+    emu = start_emulator(wire, "--fault-seed", "1", *flags)
+    emulators.append(emu)
+    res = run_host(emu, tmp_path, 20.0, *limit)
+    assert res.returncode == code, res.stderr
+    stop = [ln for ln in res.stderr.splitlines() if ln.startswith("stop: ")]
+    assert len(stop) == 1 and text in stop[0], res.stderr
+    assert "Traceback" not in res.stderr
+    log = tmp_path / "smric.parquet"
+    t = table(log)
+    m = meta(log)
+    assert m["stop"]["exit_code"] == code and m["stop"]["safe_output_written"] is True  # type: ignore[index]
+    assert all(t[f"u_{u}"][-1] == 0.0 for u in ("u1", "u2", "u3"))
+    assert t[counter][-1] > 0 and m["counters"][counter.removeprefix("count_")] > 0  # type: ignore[index]
+    assert t["t"][-1] < 20.0
+
+
+# ---------------------------------------------------------------------- 5. bad input through smric run
+@pytest.fixture()
+def cli():  # type: ignore[no-untyped-def]
+    from click.testing import CliRunner
+
+    from smric_cli.cli import main
+
+    def invoke(*args: str):  # type: ignore[no-untyped-def]
+        return CliRunner().invoke(main.cli, ["run", "--config", "ce150", "--duration", "2", "--no-status",
+                                             *args])
+    return invoke
+
+
+def _one_line(res, code: int | None = None) -> str:  # type: ignore[no-untyped-def]
+    """The error or stop line; asserts a non-zero exit and no traceback."""
+    assert res.exit_code != 0, res.output
+    if code is not None:
+        assert res.exit_code == code, (res.exit_code, res.stderr)
+    assert "Traceback" not in res.stderr, res.stderr
+    assert res.exception is None or isinstance(res.exception, SystemExit), repr(res.exception)
+    errs = [ln for ln in res.stderr.splitlines() if ln.startswith(("smric: error:", "stop: "))]
+    assert len(errs) == 1, res.stderr
+    return errs[0]
+
+
+def test_serial_port_that_does_not_exist(cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    res = cli("--transport", "serial", "--port", "/dev/ttyNOPE9", "--out", str(tmp_path))
+    line = _one_line(res)
+    assert "/dev/ttyNOPE9" in line and "cannot open" in line
+
+
+def test_serial_port_that_is_busy(cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    import serial
+
+    from drivers.serial.device import open_pty
+
+    master, slave, path = open_pty()
+    holder = serial.Serial(path, exclusive=True)  # another program has it
+    try:
+        line = _one_line(cli("--transport", "serial", "--port", path, "--out", str(tmp_path)))
+    finally:
+        holder.close()
+        os.close(master)
+        os.close(slave)
+    assert path in line and "another program holds it" in line
+
+
+def test_can_interface_python_can_does_not_know(cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    line = _one_line(cli("--transport", "can", "--can-interface", "carrier-pigeon", "--can-channel", "x",
+                         "--out", str(tmp_path)))
+    assert "'carrier-pigeon'" in line and "known:" in line
+
+
+def test_can_interface_that_cannot_open(cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    line = _one_line(cli("--transport", "can", "--can-interface", "slcan", "--can-channel", "/dev/ttyNOPE9",
+                         "--out", str(tmp_path)))
+    assert "cannot open" in line and "/dev/ttyNOPE9" in line
+
+
+def test_dbc_missing_a_required_signal(cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    from drivers.can.codec import DEFAULT_DBC
+
+    text = Path(DEFAULT_DBC).read_text()
+    assert " SG_ Sensor_Theta " in text
+    bad = tmp_path / "bad.dbc"
+    bad.write_text("\n".join(ln for ln in text.splitlines() if " SG_ Sensor_Theta " not in ln) + "\n")
+    line = _one_line(cli("--transport", "can", "--can-interface", "virtual", "--can-channel", "x",
+                         "--set", f'transport.dbc="{bad}"', "--out", str(tmp_path / "o")))
+    assert "bad.dbc" in line and "Sensor_Theta" in line
+
+
+def test_emulator_that_never_answers_the_handshake(cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    from drivers.serial.device import open_pty
+
+    master, slave, path = open_pty()  # a port nobody serves
+    try:
+        res = cli("--transport", "serial", "--port", path, "--set", "transport.handshake_timeout=0.3",
+                  "--out", str(tmp_path))
+    finally:
+        os.close(master)
+        os.close(slave)
+    line = _one_line(res, 7)
+    assert "no HELLO_ACK within 0.3 s" in line
+    t = table(tmp_path / "smric.parquet")
+    assert t["t"].size == 0 and meta(tmp_path / "smric.parquet")["stop"]["reason"] == "transport"  # type: ignore[index]
+
+
+def test_emulator_answering_another_protocol_version(cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    from drivers.serial.device import DeviceProtocol, open_pty
+
+    master, slave, path = open_pty()
+    dev = DeviceProtocol(version=2)  # a device of protocol v2
+    stop = threading.Event()
+
+    def serve() -> None:
+        import select
+
+        while not stop.is_set():
+            if select.select([master], [], [], 0.05)[0]:
+                try:
+                    data = os.read(master, 4096)
+                except OSError:
+                    continue
+                reply = dev.receive(data, 0)
+                if reply:
+                    os.write(master, reply)
+
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    try:
+        res = cli("--transport", "serial", "--port", path, "--out", str(tmp_path))
+    finally:
+        stop.set()
+        th.join(5)
+        os.close(master)
+        os.close(slave)
+    line = _one_line(res, 7)
+    assert "protocol version 2" in line and "host speaks 1" in line
+    assert meta(tmp_path / "smric.parquet")["stop"]["safe_output_written"] is not None  # type: ignore[index]
+
+
+def test_can_device_that_never_sends_its_heartbeat(cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    from drivers.can.slcan_device import SlcanDevice
+
+    with SlcanDevice() as dev:  # an adapter on the bus, but no CE 150 behind it
+        res = cli("--transport", "can", "--can-interface", "slcan", "--can-channel", dev.channel,
+                  "--set", "transport.connect_timeout=0.3", "--out", str(tmp_path))
+    line = _one_line(res, 7)
+    assert "no HEARTBEAT_DEVICE" in line and "0.3 s" in line
