@@ -159,3 +159,22 @@ def test_signal_stops_a_real_process_safely(tmp_path: Path, sig: str, code: int,
     assert tab.num_rows > 0 and not journal.exists()
     meta = pq.read_schema(log).metadata[b"smric"]
     assert f'"reason": "{label}"'.encode() in meta
+
+
+def test_speed_max_equals_sim_with_seeded_sensor_noise(tmp_path: Path) -> None:
+    """The run's sensor is the run config's, seeded by the top-level seed as smric sim seeds it."""
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    sets = ["--set", "seed=7", "--set", "sensor={kind = 'encoders', counts_per_rev = 65536, noise = 1e-3}",
+            "--set", "sim.duration=2"]
+    res = CliRunner().invoke(main.cli, ["run", "--plant", "example", "--controller", "ric-ismc", "--speed", "max",
+                                   "--no-status", "--out", str(tmp_path / "run"), *sets])
+    assert res.exit_code == 0, res.output
+    res = CliRunner().invoke(main.cli, ["sim", "--controller", "ric-ismc", "--out", str(tmp_path / "sim"), "--no-report",
+                                   *sets])
+    assert res.exit_code == 0, res.output
+    run = pq.read_table(next((tmp_path / "run").glob("*.parquet")))
+    sim = pq.read_table(tmp_path / "sim" / "ric-ismc.parquet")
+    for col in ("u_u1", "u_u2", "m_x1"):
+        np.testing.assert_array_equal(run.column(col).to_numpy(), sim.column(col).to_numpy())

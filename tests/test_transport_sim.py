@@ -171,7 +171,6 @@ def test_log_that_cannot_be_finalised_is_a_log_stop(tmp_path: Path, monkeypatch:
 def test_ce150_with_encoders_speed_max_is_bit_identical(tmp_path: Path) -> None:
     """The CE 150 through its encoder counts (the wire's raw readings) and the host-side decode."""
     from smric_cli.cli.options import resolve_config
-    from smric_cli.sensors import build_sensor
 
     cfg, origin = resolve_config(None, "ce150", ())
     cfg["sim"]["duration"] = 3.0
@@ -180,7 +179,7 @@ def test_ce150_with_encoders_speed_max_is_bit_identical(tmp_path: Path) -> None:
     rr = prepare(run, sections, "sim", out=tmp_path, speed="max", handle_signals=False, log_name="ce")
     result, path = rr.execute()
     assert result.reason is StopReason.END
-    resp = simulate(run.plant, run.law, run.scenario, sensor=build_sensor(run.plant, sections.get("sensor")))
+    resp = simulate(run.plant, run.law, run.scenario, sensor=run.sensor)
     np.testing.assert_array_equal(columns(path, "u_", run.plant.inputs), resp.u)
     raw = columns(path, "raw_", rr.transport.raw_names)
     assert np.all(raw == np.round(raw))  # whole encoder counts

@@ -41,7 +41,7 @@ from smric_cli.loop.stop import StopReason
 from smric_cli.validate import number
 
 #: Sections of a run config that ``smric sim`` does not read.
-RUN_SECTIONS = ("loop", "rt", "safety", "transport", "sensor")
+RUN_SECTIONS = ("loop", "rt", "safety", "transport")
 #: Fastest rate a Python loop can keep at all [Hz]: a tick costs tens of microseconds.
 MAX_RATE = 20_000.0
 _LOOP_KEYS = {"rate", "speed", "max_consecutive_overruns", "max_total_overruns", "status_interval",
@@ -185,14 +185,13 @@ def prepare(run: Run, sections: Mapping[str, Any], transport_name: str, *, out: 
     from smric_cli.controllers.tick import Controller
     from smric_cli.logs.journal import JournalWriter, check_writable, estimate_bytes
     from smric_cli.logs.schema import log_schema, metadata
-    from smric_cli.sensors import build_sensor
     from smric_cli.signals import table
 
     origin = str(run.config.get("origin", "config"))
     plant, law, sc = run.plant, run.law, run.scenario
     ls = loop_settings(dict(sections.get("loop", {})), run, rate=rate, duration=duration, speed=speed, origin=origin)
     rt_settings = RtSettings.from_mapping(dict(sections.get("rt", {})))
-    sensor = build_sensor(plant, sections.get("sensor"), where=f"{origin}:sensor")
+    sensor = run.sensor  # built with the run (the config's [sensor], seeded as smric sim seeds it)
     cls = registry.load("transports", transport_name)
     if not (isinstance(cls, type) and issubclass(cls, Transport)):
         raise ConfigError(f"transport {transport_name!r} is not a drivers.base.Transport", "--transport")
