@@ -35,7 +35,23 @@ Options (typed; each departure from print is one of them, see ``docs/ce150-desig
   motor states); off, the desired rotor speed is commanded directly, as printed;
 * ``switching``: ``"sgn"`` (print) or ``"sat"``/``"tanh"`` with the boundary layer ``phi_i``;
 * ``bumpless`` (bool): the estimator starts holding the torque of the starting pose (with the
-  printed design gravity is larger than ``a_theta eta2``, and a cold start drops the helicopter).
+  printed design gravity is larger than ``a_theta eta2``, and a cold start drops the helicopter);
+* ``anti_windup`` (bool): conditional integration - the surface integral and the lead RIC's
+  integrator of an axis hold while its applied command sits on the limit that sigma pushes it to
+  (tried for the tail, no gain on the bar: off in the shipped config).
+
+Tail-motor gains that depart from print (all inactive without ``lag_compensation``):
+
+* ``tc_tail_ff`` (two-degree-of-freedom tail command): the reference's own azimuth torque
+  ``I_psi sin(theta_ref) psi_ref'' + B_psi psi_ref'`` is turned into a rotor-speed increment about the
+  nominal hover and its lag is inverted to ``1/(T_cf s+1)^2`` on a virtual motor of its own
+  (states ``m2_ff``, ``omega2_ff``), while the feedback's share (the observer's states minus the
+  virtual ones, by superposition) is inverted to ``1/(T_c s+1)^2``.  The reference is noise free,
+  so its path can be fast without the encoder noise that limits ``T_c``; ``tc_tail_ff = tc_tail``
+  is exactly the single-path law;
+* ``T2_design``: the tail time constant the observer and both inverses are designed on (nominal);
+* ``tail_order``: 2 inverts both lags of the feedback path, 1 the first only
+  (``u = m + (T/T_c)(w_des - m)``; tried, loses azimuth tracking).
 
 The actuator observer (always run; it needs only what the law knows) is the nominal motor and
 reaction models driven by the *applied* command, discretised exactly for a held input: with
@@ -84,17 +100,21 @@ class Record(NamedTuple):
     phi2: float    #: boundary layer, azimuth [rad/s]
     tc1: float     #: compensated main-motor time constant T_c [s]
     tc2: float     #: compensated tail-motor time constant T_c [s]
+    t2d: float     #: tail-motor time constant the observer and the inverse are designed on [s]
+    tail_order: int  #: order of the tail lag inverse: 2 (full) or 1 (first lag only)
+    tcf2: float    #: compensated time constant of the tail's reference feed-forward [s] (= tc2: one path)
     estimator: int  #: an :class:`Estimator`
     switching: int  #: a :class:`~smric_cli.controllers.base.Switching`
     nominal: bool
     lag_compensation: bool
     bumpless: bool
+    anti_windup: bool  #: hold the integrals (surface and RIC) while the axis's motor is clipped against them
     n: Params      #: the nominal plant the law is designed on
 
 
 #: Law states, in order.
 STATES = ("int_e_theta", "int_e_psi", "est1_a", "est2_a", "est1_b", "est2_b",
-          "m1_hat", "omega1_hat", "m2_hat", "omega2_hat", "zr_hat")
+          "m1_hat", "omega1_hat", "m2_hat", "omega2_hat", "zr_hat", "m2_ff", "omega2_ff")
 #: Diagnostics: sigma, the disturbance estimates (torques [Nm]), V, and the desired rotor speeds.
 DIAGNOSTICS = ("sigma1", "sigma2", "dhat1", "dhat2", "V", "omega1_des", "omega2_des")
 
@@ -114,6 +134,25 @@ def _lag_command(w_des: float, m: float, w: float, T: float, tc: float, on: bool
         return w_des
     r = T / tc
     return 2.0 * m - w + r * r * (w_des - w - 2.0 * tc * (m - w) / T)
+
+
+@inline
+def _tail_ff(g: Record, ref: Vec, xc: Vec) -> tuple[float, float]:
+    """The tail's reference feed-forward: its rotor-speed increment and the command that makes it.
+
+    ``w_ff`` is the speed increment that adds the reference's torque ``I_psi sin(theta_ref) psi_ref''
+    + B_psi psi_ref'`` to the nominal hover torque (smooth: no measurement in it); the command
+    inverts the nominal lag on it, ``1/(T s+1)^2 -> 1/(T_cf s+1)^2``, on a virtual motor of its own
+    (states ``m2_ff``, ``omega2_ff``, driven by this command alone).  With ``T_cf = T_c`` the split
+    is exact superposition of the single lag compensation, i.e. the law without the split.
+    """
+    if g.tcf2 == g.tc2 or not g.lag_compensation:
+        return 0.0, 0.0
+    n = g.n
+    hold = n.K_r * hover_inputs(math.pi / 2, n)[0]
+    tff = n.I_psi * max(math.sin(ref[0]), 0.05) * ref[5] + n.B_psi * ref[3]
+    wff = rotor_inverse(hold + tff, n.a2, n.b2) - rotor_inverse(hold, n.a2, n.b2)
+    return wff, _lag_command(wff, xc[11], xc[12], g.t2d, g.tcf2, True)
 
 
 @inline
@@ -154,7 +193,7 @@ def init_core(m: Vec, ref: Vec, g: Record) -> Vec:
         elif g.estimator == 2:  # d_hat = -tau/alpha
             a1 = -hold1 / al[0]
             a2 = -hold2 / al[1]
-    return (0.0, 0.0, a1, a2, a1, a2, h[0], h[0], h[1], h[1], h[0])
+    return (0.0, 0.0, a1, a2, a1, a2, h[0], h[0], h[1], h[1], h[0], 0.0, 0.0)
 
 
 @inline
@@ -187,7 +226,13 @@ def output_core(t: float, m: Vec, ref: Vec, xc: Vec, g: Record) -> tuple[Vec, Ve
     if g.nominal:
         tau2 += reaction_torque(xc[10], u1, n)  # the tail also carries the main rotor's reaction
     wd2 = rotor_inverse(tau2, n.a2, n.b2)
-    u2 = _lag_command(wd2, xc[8], xc[9], n.T2, g.tc2, g.lag_compensation)
+    ff = _tail_ff(g, ref, xc)
+    mb = xc[8] - xc[11]  # the feedback path's share of the motor states (superposition)
+    wb = xc[9] - xc[12]
+    if g.tail_order == 1 and g.lag_compensation:
+        u2 = ff[1] + mb + g.t2d / g.tc2 * (wd2 - ff[0] - mb)
+    else:
+        u2 = ff[1] + _lag_command(wd2 - ff[0], mb, wb, g.t2d, g.tc2, g.lag_compensation)
     return (u1, u2, 0.0), (sig1, sig2, dh1, dh2, 0.5 * (sig1 * sig1 + sig2 * sig2), wd1, wd2)
 
 
@@ -207,9 +252,12 @@ def update_core(t: float, dt: float, m: Vec, ref: Vec, xc: Vec, u: Vec, g: Recor
     sig1 = integral_sigma(m[2] - ref[2], e1, xc[0], g.lam1, g.gam1)
     sig2 = integral_sigma(m[3] - ref[3], e2, xc[1], g.lam2, g.gam2)
     a1, a2, b1, b2 = xc[2], xc[3], xc[4], xc[5]
+    # conditional integration: sigma > 0 asks for less thrust; at -1 MU it cannot get it
+    h1 = 0.0 if g.anti_windup and ((u[0] <= -1.0 and sig1 > 0) or (u[0] >= 1.0 and sig1 < 0)) else 1.0
+    h2 = 0.0 if g.anti_windup and ((u[1] <= -1.0 and sig2 > 0) or (u[1] >= 1.0 and sig2 < 0)) else 1.0
     if g.estimator == 0:  # lead RIC: I += dt sigma, L += (1 - exp(-dt/T)) (I - L)  (with the new I)
-        a1 = a1 + dt * sig1
-        a2 = a2 + dt * sig2
+        a1 = a1 + h1 * dt * sig1
+        a2 = a2 + h2 * dt * sig2
         b1 = b1 + (1.0 - math.exp(-dt / g.est1)) * (a1 - b1)
         b2 = b2 + (1.0 - math.exp(-dt / g.est2)) * (a2 - b2)
     elif g.estimator == 2:  # NDOB: z' = -L z - L (L v + (tau_act - tau_known)/alpha), forward Euler
@@ -220,9 +268,11 @@ def update_core(t: float, dt: float, m: Vec, ref: Vec, xc: Vec, u: Vec, g: Recor
         a1 = a1 + dt * (-g.est1 * a1 - g.est1 * (g.est1 * m[2] + (tact1 - kn[0]) / al[0]))
         a2 = a2 + dt * (-g.est2 * a2 - g.est2 * (g.est2 * m[3] + (tact2 - kn[1]) / al[1]))
     m1, w1 = _motor(u[0], xc[6], xc[7], n.T1, dt)
-    m2, w2 = _motor(u[1], xc[8], xc[9], n.T2, dt)
+    m2, w2 = _motor(u[1], xc[8], xc[9], g.t2d, dt)
     zr = u[0] + (xc[10] - u[0]) * math.exp(-dt / n.Tpr)
-    return (xc[0] + dt * e1, xc[1] + dt * e2, a1, a2, b1, b2, m1, w1, m2, w2, zr)
+    ff = _tail_ff(g, ref, xc)
+    mf, wf = _motor(ff[1], xc[11], xc[12], g.t2d, dt)
+    return (xc[0] + h1 * dt * e1, xc[1] + h2 * dt * e2, a1, a2, b1, b2, m1, w1, m2, w2, zr, mf, wf)
 
 
 _CORE = LawCore(init=init_core, output=output_core, update=update_core)
@@ -233,27 +283,31 @@ _GAINS_DOC = {"lam_theta": "Lambda_1 [1/s]", "lam_psi": "Lambda_2 [1/s]", "gam_t
 #: The estimator's gain names per law: (elevation, azimuth).
 _EST = {Estimator.LEAD: ("T_theta", "T_psi"), Estimator.STATIC: ("TQ_theta", "TQ_psi"),
         Estimator.NDOB: ("L_theta", "L_psi")}
-_OPTIONS = {"switching": "sat", "nominal": True, "lag_compensation": True, "bumpless": True}
+_OPTIONS = {"switching": "sat", "nominal": True, "lag_compensation": True, "bumpless": True, "anti_windup": False}
 _CHOICES = {"switching": tuple(SWITCHING), "nominal": (True, False), "lag_compensation": (True, False),
-            "bumpless": (True, False)}
+            "bumpless": (True, False), "anti_windup": (True, False)}
 
 
 def _build(name: str, est: Estimator) -> Any:
     def build(gains: dict[str, float], options: dict[str, Any]) -> ControlLaw:
         k1, k2 = _EST[est]
         opts = {**_OPTIONS, **options}
-        for key in ("nominal", "lag_compensation", "bumpless"):
+        for key in ("nominal", "lag_compensation", "bumpless", "anti_windup"):
             if not isinstance(opts[key], bool):
                 raise ConfigError(f"must be true or false, got {opts[key]!r}", f"controllers.{name}.options.{key}")
         record = Record(lam1=gains["lam_theta"], lam2=gains["lam_psi"], gam1=gains["gam_theta"],
                         gam2=gains["gam_psi"], est1=gains[k1], est2=gains[k2], eta2_1=gains["eta2_theta"],
                         eta2_2=gains["eta2_psi"], phi1=gains["phi_theta"], phi2=gains["phi_psi"],
-                        tc1=gains["tc_main"], tc2=gains["tc_tail"], estimator=int(est),
+                        tc1=gains["tc_main"], tc2=gains["tc_tail"], t2d=gains["T2_design"],
+                        tail_order=int(gains["tail_order"]), tcf2=gains["tc_tail_ff"], estimator=int(est),
                         switching=int(SWITCHING[opts["switching"]]), nominal=opts["nominal"],
-                        lag_compensation=opts["lag_compensation"], bumpless=opts["bumpless"], n=NOMINAL)
-        for key in (k1, k2, "phi_theta", "phi_psi", "tc_main", "tc_tail"):
+                        lag_compensation=opts["lag_compensation"], bumpless=opts["bumpless"],
+                        anti_windup=opts["anti_windup"], n=NOMINAL)
+        for key in (k1, k2, "phi_theta", "phi_psi", "tc_main", "tc_tail", "tc_tail_ff", "T2_design"):
             if gains[key] <= 0:
                 raise ConfigError(f"must be > 0, got {gains[key]}", f"controllers.{name}.gains.{key}")
+        if gains["tail_order"] not in (1, 2):
+            raise ConfigError(f"must be 1 or 2, got {gains['tail_order']}", f"controllers.{name}.gains.tail_order")
         what = {Estimator.LEAD: "lumped disturbance torque (phase-lead RIC (76))",
                 Estimator.STATIC: "lumped disturbance torque (first-order Q RIC)",
                 Estimator.NDOB: "lumped disturbance torque (NDOB)"}[est]
@@ -263,8 +317,9 @@ def _build(name: str, est: Estimator) -> Any:
 
 
 #: Lag-aware defaults (docs/ce150-design.md §3: `smric study ce150 tune`, stages 1-2 for smric); the printed design is configs/ce150-printed.toml.
-_COMMON = {"lam_theta": 3.0, "lam_psi": 1.0, "gam_theta": 4.5, "gam_psi": 0.25, "eta2_theta": 3.369,
-           "eta2_psi": 3.960, "phi_theta": 1.084, "phi_psi": 0.423, "tc_main": 0.070, "tc_tail": 0.058}
+_COMMON = {"lam_theta": 3.0, "lam_psi": 1.5, "gam_theta": 4.5, "gam_psi": 0.25, "eta2_theta": 3.369,
+           "eta2_psi": 3.960, "phi_theta": 1.084, "phi_psi": 0.423, "tc_main": 0.070, "tc_tail": 0.058,
+           "T2_design": NOMINAL.T2, "tail_order": 2.0, "tc_tail_ff": 0.03}
 
 SMRIC = ControllerSpec(
     name="smric", description="I-SMRIC (75): integral SMC with the phase-lead RIC (76), lag-aware options",

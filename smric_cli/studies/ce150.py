@@ -183,11 +183,11 @@ ESTIMATOR = {"smric": (("T_theta", "T_psi"), (0.15, 3.0), 0.5),
 SPACE: dict[str, tuple[float, float]] = {
     "lam_theta": (1.0, 10.0), "lam_psi": (1.0, 10.0), "g_theta": (0.25, 1.0), "g_psi": (0.25, 1.0),
     "eta2_theta": (0.2, 10.0), "eta2_psi": (0.2, 10.0), "phi_theta": (0.05, 2.0), "phi_psi": (0.05, 2.0),
-    "tc_main": (0.02, 0.25), "tc_tail": (0.02, 0.25), "tau_d": (0.004, 0.05)}
+    "tc_main": (0.02, 0.25), "tc_tail": (0.02, 0.25), "tc_tail_ff": (0.01, 0.25), "tau_d": (0.004, 0.05)}
 
 #: The start point of every law (docs/ce150-design.md §4), the estimator's from :data:`ESTIMATOR`.
 START: dict[str, float] = {"lam_theta": 3.0, "lam_psi": 3.0, "g_theta": 0.5, "g_psi": 0.5, "eta2_theta": 2.0,
-                           "eta2_psi": 2.0, "phi_theta": 0.3, "phi_psi": 0.3, "tc_main": 0.07, "tc_tail": 0.07,
+                           "eta2_psi": 2.0, "phi_theta": 0.3, "phi_psi": 0.3, "tc_main": 0.07, "tc_tail": 0.07, "tc_tail_ff": 0.07,
                            "tau_d": 0.02}
 
 
