@@ -23,7 +23,9 @@ optional ``stop_flags(x) -> int``.
 Endpoints (:class:`WireEndpoint`): :class:`SerialEndpoint` over the serial helper's
 :class:`drivers.serial.device.SerialDevice`, :class:`CanEndpoint` over the CAN helper's
 :class:`drivers.can.device.Ce150CanDevice` (slcan on a pty, socketcand on loopback TCP, or the
-virtual bus); anything with the three methods works.
+virtual bus); anything with the three methods works.  An endpoint may also have
+``hold_fault_clock()`` (called for a held start) and ``start_fault_clock()``: called at the first command (the plant's time zero, after a held start), so
+the injected faults' times (``freeze_at``, ``disconnect_at``) are plant times, as in ``smric sim``.
 """
 
 from __future__ import annotations
@@ -89,6 +91,14 @@ class SerialEndpoint:
     def send_sample(self, seq: int, raw: np.ndarray, status: int) -> None:
         self.device.send_sample(int(raw[0]), int(raw[1]), status)
 
+    def hold_fault_clock(self) -> None:
+        """No fault time passes until :meth:`start_fault_clock` (a held plant's clock is stopped)."""
+        self.device.fault_epoch = math.inf
+
+    def start_fault_clock(self) -> None:
+        """Fault times (freeze, disconnect) count from now: the plant's time zero."""
+        self.device.fault_epoch = self.device.now()
+
     def close(self) -> None:
         self.device.close()
 
@@ -105,6 +115,14 @@ class CanEndpoint:
 
     def send_sample(self, seq: int, raw: np.ndarray, status: int) -> None:
         self.device.publish(int(raw[0]), int(raw[1]), status)
+
+    def hold_fault_clock(self) -> None:
+        """No fault time passes until :meth:`start_fault_clock` (a held plant's clock is stopped)."""
+        self.device.wire.fault_epoch = math.inf
+
+    def start_fault_clock(self) -> None:
+        """Fault times (freeze, disconnect) count from now: the plant's time zero."""
+        self.device.wire.fault_epoch = self.device.wire.elapsed()
 
     def close(self) -> None:
         self.device.stop()
@@ -162,6 +180,8 @@ class PlantEmulator:
         self._timed_out = True  # no command yet: inputs zero
         self._stop = threading.Event()
         self.scheduler: Scheduler | None = None
+        if hold and hasattr(endpoint, "hold_fault_clock"):
+            endpoint.hold_fault_clock()
 
     def stop(self) -> None:
         """Ask the loop to end at its next tick (from a signal handler or another thread)."""
@@ -172,6 +192,10 @@ class PlantEmulator:
             return StopReason.INTERRUPT
         cmd = self.endpoint.poll_command()
         if cmd is not None:
+            if self.counters["commands"] == 0:  # the plant's time zero: fault times count from here
+                start = getattr(self.endpoint, "start_fault_clock", None)
+                if start is not None:
+                    start()
             np.clip(cmd, -1.0, 1.0, out=self.u)
             self._t_cmd = t
             self._timed_out = False

@@ -75,6 +75,8 @@ class WireDevice(abc.ABC):
         self._stop = threading.Event()
         self._cut = False
         self._t0 = 0.0
+        #: Seconds after :meth:`start` the fault times count from (the emulator sets the first command's).
+        self.fault_epoch = 0.0
         self._threads: list[threading.Thread] = []
         self._heap: list[tuple[float, int, str, can.Message]] = []
         self._heap_cond = threading.Condition()
@@ -147,7 +149,7 @@ class WireDevice(abc.ABC):
     @property
     def cut(self) -> bool:
         """True once the wire has been disconnected (by :meth:`disconnect` or ``disconnect_at``)."""
-        if not self._cut and self.faults.disconnected(self.elapsed()):
+        if not self._cut and self.faults.disconnected(self.elapsed() - self.fault_epoch):
             self.disconnect()
         return self._cut
 
@@ -167,7 +169,7 @@ class WireDevice(abc.ABC):
         """Send one frame to the host, through fault injection; never blocks, never raises."""
         if self.cut:
             return
-        for delay, frame in self.faults.to_host(msg, self.elapsed()):
+        for delay, frame in self.faults.to_host(msg, self.elapsed() - self.fault_epoch):
             if delay > 0.0:
                 self._push(delay, "tx", frame)
             else:

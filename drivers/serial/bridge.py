@@ -77,6 +77,8 @@ class CBridgeDevice:
         self.state = DeviceState.IDLE
         self.period = 0.0
         self.watchdog = 0.0
+        #: Device time [s] the fault times count from (construction; the emulator sets the first command's).
+        self.fault_epoch = 0.0
         self.commands = 0  # OUTPUT records carrying a new command seq: COMMAND frames applied
         self._cmd_seq = 0
         self.disconnected = False
@@ -123,7 +125,7 @@ class CBridgeDevice:
 
     def _check_disconnect(self) -> bool:
         if not self.disconnected and self.faults.disconnect_at is not None \
-                and self.now() >= self.faults.disconnect_at:
+                and self.now() - self.fault_epoch >= self.faults.disconnect_at:
             self.close()
         return self.disconnected
 
@@ -139,7 +141,7 @@ class CBridgeDevice:
         """Have the C device send one SAMPLE with these encoder counts."""
         if self._check_disconnect():
             return
-        if self.faults.freeze_at is not None and self.now() >= self.faults.freeze_at:
+        if self.faults.freeze_at is not None and self.now() - self.fault_epoch >= self.faults.freeze_at:
             if self._frozen is None:
                 self._frozen = self._last_counts
             theta, psi = self._frozen

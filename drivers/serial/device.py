@@ -264,6 +264,8 @@ class SerialDevice:
         self._next_hb_us = 0
         self._reported: tuple[tuple[float, float, float], int, bool] | None = None
         self.disconnected = False
+        #: Device time [s] the fault times count from (construction; the emulator sets the first command's).
+        self.fault_epoch = 0.0
         self.counters: dict[str, int] = {"samples": 0, "dropped": 0, "corrupted": 0, "delayed": 0,
                                          "duplicated": 0, "tx_overflow": 0}
 
@@ -271,6 +273,10 @@ class SerialDevice:
     def now(self) -> float:
         """Device time [s] since construction."""
         return self._clock() - self._t0
+
+    def fault_time(self) -> float:
+        """Seconds on the fault clock (``freeze_at``, ``disconnect_at``): from :attr:`fault_epoch` of device time."""
+        return self.now() - self.fault_epoch
 
     def _now_us(self) -> int:
         return int(self.now() * 1e6)
@@ -302,7 +308,7 @@ class SerialDevice:
 
     def _check_disconnect(self) -> bool:
         if not self.disconnected and self.faults.disconnect_at is not None \
-                and self.now() >= self.faults.disconnect_at:
+                and self.fault_time() >= self.faults.disconnect_at:
             self.close()
         return self.disconnected
 
@@ -335,7 +341,7 @@ class SerialDevice:
             return
         f, rng = self.faults, self._rng
         t = self.now()
-        if f.freeze_at is not None and t >= f.freeze_at:
+        if f.freeze_at is not None and t - self.fault_epoch >= f.freeze_at:
             if self._frozen is None:
                 self._frozen = self._last_counts
             theta, psi = self._frozen
