@@ -264,7 +264,7 @@ def _cycle_over_emulator(rate: float, duration: float, rt: Mapping[str, Any], tr
     from smric_cli.loop.session import split_run_sections
 
     args = [sys.executable, "-c", "from smric_cli.cli.emulate import emulate; emulate()", "--plant", "ce150",
-            "--transport", transport, "--rate", str(rate)]
+            "--transport", transport, "--rate", str(rate), *(["--rt"] if rt.get("priority") else [])]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert proc.stdout is not None
