@@ -20,6 +20,7 @@ Layout of a run config (see ``configs/example.toml``)::
 from __future__ import annotations
 
 import copy
+import re
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -83,10 +84,14 @@ def apply_overrides(cfg: dict[str, Any], assignments: list[str], where: str = "-
         key, sep, raw = item.partition("=")
         if not sep or not key.strip():
             raise ConfigError(f"expected KEY=VALUE, got {item!r}", where)
+        text = raw.strip()
         try:
-            value = tomllib.loads(f"v = {raw.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = raw.strip()  # a bare word: take it as a string
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError as exc:
+            if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.+-]*", text):  # not a bare word: broken TOML
+                raise ConfigError(f"malformed TOML value {text!r} ({exc}); strings need quotes inside tables "
+                                  "and lists, e.g. {type = 'step', time = 1.0, value = 2.0}", f"{where} {key}") from None
+            value = text  # a bare word: take it as a string (--set controller.name=ismc)
         node = out
         parts = [p.strip() for p in key.split(".")]
         for part in parts[:-1]:

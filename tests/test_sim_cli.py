@@ -78,6 +78,8 @@ def test_top_level_seed_is_read(tmp_path: Path) -> None:
     (("--set", "seed=1.5"), "seed", "non-negative integer"),
     (("--set", "sim.duration=1e7", "--set", "controller.period=1e-4"), "sim.duration", "GiB"),
     (("--set", "controllers.ismc.options.phi=0", "--controller", "ismc"), "phi", "must be > 0"),
+    (("--set", "sim.duration=[1,"), "--set sim.duration", "malformed TOML"),
+    (("--set", "disturbance.w1={type = 'sine'"), "--set disturbance.w1", "malformed TOML"),
 ])
 def test_bad_input_is_one_line_before_any_work(tmp_path: Path, args: tuple[str, ...], flag: str, words: str) -> None:
     code, out = run("sim", *args, "--out", str(tmp_path / "o"), "--no-report")

@@ -6,14 +6,13 @@ settings) and builds the pieces; :meth:`RealtimeRun.execute` applies the RT sett
 :class:`~smric_cli.loop.runner.Runner`, undoes the RT settings and finalises the log with the stop
 reason, the loop statistics and the RT records in its metadata.
 
-Config sections read here (beside those of ``smric sim``)::
+Config sections read here (beside those of ``smric sim``, ``[sensor]`` among them)::
 
     [loop]       rate [Hz] (or controller.period), speed (1, K or "max"), max_consecutive_overruns,
                  max_total_overruns, status_interval [s], flush_interval [s]
     [rt]         priority, mlock, cpus, timer_slack_ns, spin, gc     (smric_cli.loop.rt)
     [safety]     u_min, u_max, slew, envelope, margin, watchdog_periods   (smric_cli.loop.safety)
     [transport]  settings handed to the transport's configure()
-    [sensor]     the sensor model (smric_cli.sensors)
 """
 
 from __future__ import annotations
