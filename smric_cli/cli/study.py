@@ -154,9 +154,14 @@ def compare_cmd(c_smric: str, c_ric: str, c_ndob: str, seeds: int, out: Path | N
     for cond, make in st.CONDITIONS.items():
         groups[cond] = [st.step_table(make(c), _seeds(seeds), label) for label, c in cfgs.items()]
         text += f"\n### {cond}\n\n" + st.compare_markdown(groups[cond])
+    vs = st.verdicts(groups)
+    text += "\n### The paper's claims, claim by claim (medians over the plants)\n\n" + st.verdict_markdown(vs)
     nums = {cond: {t.label: {"pass": t.n_pass, **{f"{m}_{'theta' if a == 0 else 'psi'}":
                                                    float(np.nanmedian(t.values[a][m])) for a in (0, 1)
                                                    for m in st.METRICS}} for t in ts} for cond, ts in groups.items()}
+    nums["verdicts"] = [{"condition": v.condition, "metric": v.metric, "axis": "theta" if v.axis == 0 else "psi",
+                         "ours": v.ours, "theirs": v.theirs, "ours_median": v.ours_median,
+                         "theirs_median": v.theirs_median, "holds": v.holds} for v in vs]
     _emit(out, "compare", text, nums)
     if out is not None:
         st.plot_compare(groups, str(out / "ce150-compare.png"))

@@ -553,8 +553,12 @@ def wind_markdown(w: WindResult) -> str:
     n = len(w.results[0].seeds)
     rows = ["| A [mNm] | " + " | ".join(f"{a * 1e3:g}" for a in w.amplitudes) + " |",
             "|---|" + "---|" * len(w.amplitudes),
-            f"| pass (of {n}) | " + " | ".join(str(r.n_pass) for r in w.results) + " |",
-            "| stop | " + " | ".join(str(int(r.stop.sum())) for r in w.results) + " |"]
+            f"| pass (of {n}) | " + " | ".join(str(r.n_pass) for r in w.results) + " |"]
+    names = {"stop": "stop", "saturated": "saturated > 10 %", "rms_theta": "RMS θ ≥ 3°", "rms_psi": "RMS ψ ≥ 1.5°"}
+    for key, label in names.items():
+        rows.append(f"| {label} | " + " | ".join(str(int(r.failures[key].sum())) for r in w.results) + " |")
+    rows.append("| median RMS θ / ψ [deg] | " + " | ".join(
+        f"{np.nanmedian(r.rms_deg[:, 0]):.2f} / {np.nanmedian(r.rms_deg[:, 1]):.2f}" for r in w.results) + " |")
     big = w.largest_passing
     rows.append("")
     rows.append(f"Largest swept A still passing {w.share:.0%}: "
@@ -724,3 +728,53 @@ def plot_compare(groups: Mapping[str, Sequence[StepTable]], path: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+# ------------------------------------------------------------------------------ the paper's claims
+
+#: The Fig. 5/6 claims: (metric, the I-SMRIC column, the competitor's column).  "Lower is better" for each.
+CLAIMS = (("rise", "I-SMRIC", "RIC-ISMC"), ("rise", "I-SMRIC", "NDOB-ISMC (β)"),
+          ("settling", "I-SMRIC", "RIC-ISMC"), ("settling", "I-SMRIC", "NDOB-ISMC (β)"),
+          ("overshoot", "I-SMRIC", "RIC-ISMC"), ("overshoot", "I-SMRIC", "NDOB-ISMC (β)"),
+          ("sse", "I-SMRIC (0.7 β)", "NDOB-ISMC (β)"))
+
+
+@dataclass
+class Verdict:
+    """One claim on one axis under one condition: the two medians and whether I-SMRIC's is lower."""
+
+    condition: str
+    metric: str
+    axis: int
+    ours: str
+    theirs: str
+    ours_median: float
+    theirs_median: float
+
+    @property
+    def holds(self) -> bool:
+        return bool(self.ours_median < self.theirs_median)
+
+
+def verdicts(groups: Mapping[str, Sequence[StepTable]]) -> list[Verdict]:
+    """Every claim of :data:`CLAIMS` on both axes under every condition of ``groups`` (medians over plants)."""
+    out = []
+    for cond, tables in groups.items():
+        by = {t.label: t for t in tables}
+        for metric, ours, theirs in CLAIMS:
+            for axis in (0, 1):
+                a = by[ours].values[axis][metric]
+                b = by[theirs].values[axis][metric]
+                out.append(Verdict(cond, metric, axis, ours, theirs, float(np.nanmedian(a)), float(np.nanmedian(b))))
+    return out
+
+
+def verdict_markdown(vs: Sequence[Verdict]) -> str:
+    """Claim by claim: the medians and whether the paper's ordering holds."""
+    units = {"rise": "s", "settling": "s", "overshoot": "%", "sse": "deg"}
+    rows = ["| condition | claim: lower for I-SMRIC | axis | I-SMRIC | competitor | holds |", "|---|---|---|---|---|---|"]
+    for v in vs:
+        rows.append(f"| {v.condition} | {v.metric} [{units[v.metric]}]: {v.ours} vs {v.theirs} "
+                    f"| {'θ' if v.axis == 0 else 'ψ'} | {v.ours_median:.3g} | {v.theirs_median:.3g} "
+                    f"| {'**yes**' if v.holds else 'no'} |")
+    return "\n".join(rows) + "\n"
