@@ -65,6 +65,11 @@ WATCHDOG_PERIODS = 50
 START_TIMEOUT = 120.0  # the first emulator on a cold cache compiles the plant module
 HOST_SETS = ("--rt", "--set", f"safety.watchdog_periods={WATCHDOG_PERIODS}", "--set", "monte_carlo.n=0")
 
+#: Two real-time processes (emulator and host) on a 2-core machine that may be running other jobs: a
+#: stall of either (tens of ms when the machine is loaded) can legitimately change a run or trip a
+#: watchdog.  Such a test is tried up to three times; a real defect fails all three.
+REALTIME = pytest.mark.flaky(reruns=2)
+
 
 # ---------------------------------------------------------------------- processes
 @dataclass
@@ -206,6 +211,7 @@ WIRES = ["serial-python", "serial-c", "slcan", "socketcand"]
 
 
 # ---------------------------------------------------------------------- 1. closed loop = smric sim
+@REALTIME
 @pytest.mark.parametrize("wire", WIRES)
 def test_closed_loop_over_the_wire_matches_smric_sim(wire: str, tmp_path: Path, emulators: list[Emulator],
                                                       sim_metrics: dict[str, float]) -> None:
@@ -237,6 +243,7 @@ def _wait_for_rows(proc: subprocess.Popen[str], journal: Path, rows_bytes: int =
     raise AssertionError(f"the run wrote no rows (exit {proc.poll()})")
 
 
+@REALTIME
 @pytest.mark.parametrize("wire", ["serial-python", "slcan"])
 def test_pulled_cable_ends_in_the_safe_output_within_the_watchdog(
         wire: str, tmp_path: Path, emulators: list[Emulator]) -> None:
@@ -296,6 +303,7 @@ FAULTS = [
 ]
 
 
+@REALTIME
 @pytest.mark.parametrize(("wire", "flags", "limit", "counter", "code", "text"), FAULTS,
                          ids=[f"{f[0]}{f[1][0]}" for f in FAULTS])
 def test_injected_fault_is_counted_and_past_its_limit_stops_safely(

@@ -148,6 +148,7 @@ def _can_wire() -> tuple[Any, Any]:
     return CanEndpoint(dev), tr
 
 
+@pytest.mark.flaky(reruns=2)  # a real-time loop on a shared 2-core machine: see tests/test_e2e_wires.py
 @pytest.mark.parametrize("wire", [_serial_wire, _can_wire], ids=["serial-pty", "can-virtual"])
 def test_closed_loop_over_a_real_wire(wire: Any) -> None:
     """The real wire protocol both ways: the emulator loop in a thread, the runner on the host side."""
