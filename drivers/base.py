@@ -112,6 +112,52 @@ class Lifecycle(enum.Enum):
     ERROR = "error"
 
 
+class RoundTrip:
+    """Command-to-sample latencies of a wire, measured by the host (preallocated; nothing per tick but floats).
+
+    A wire whose samples echo the command they were taken under (the serial protocol's ``cmd_seq``)
+    gives the true round trip: command written -> the first sample taken under it read.  A wire
+    without such an echo (CAN) gives command written -> the next fresh sample read, an upper bound
+    of the round trip by up to one device period.
+    """
+
+    def __init__(self, capacity: int = 1 << 16) -> None:
+        self.values = np.empty(capacity)
+        self.n = 0
+        self._pending: dict[int, float] = {}
+        self._t_any = -1.0
+
+    def on_write(self, t: float, tag: int = -1) -> None:
+        """A command went out at ``t`` (``tag``: its sequence number, where samples echo it)."""
+        if tag >= 0:
+            if len(self._pending) > 256:  # unanswered commands (a lossy wire): forget the oldest
+                self._pending.pop(next(iter(self._pending)))
+            self._pending[tag] = t
+        elif self._t_any < 0:
+            self._t_any = t
+
+    def on_sample(self, t: float, tag: int = -1) -> None:
+        """A fresh sample arrived at ``t`` (``tag``: the command sequence number it echoes)."""
+        if tag >= 0:
+            t0 = self._pending.pop(tag, None)
+            if t0 is None:
+                return
+        else:
+            if self._t_any < 0:
+                return
+            t0, self._t_any = self._t_any, -1.0
+        self.values[self.n % self.values.size] = t - t0
+        self.n += 1
+
+    def stats_us(self) -> dict[str, float]:
+        """p50, p99 and max [us] of the latencies kept, and how many."""
+        v = self.values[:min(self.n, self.values.size)] * 1e6
+        if v.size == 0:
+            return {"count": 0, "p50": float("nan"), "p99": float("nan"), "max": float("nan")}
+        return {"count": int(v.size), "p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)),
+                "max": float(v.max())}
+
+
 class Sample:
     """One reading, as :meth:`Transport.read` returns it; one object per transport, reused.
 

@@ -54,6 +54,7 @@ import numpy as np
 
 from drivers.base import (
     FAULT_LIMIT,
+    RoundTrip,
     FAULT_NONFINITE,
     FAULT_STALE,
     FAULT_WIRE,
@@ -121,6 +122,7 @@ class CanTransport(Transport):
     def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
         super().__init__()
         self._clock = clock
+        self.round_trip = RoundTrip()  # command written -> the next fresh SENSOR frame read (no echo on CAN)
         self.bus: can.BusABC | None = None
         self.bus_config: dict[str, Any] = {}
         self.status = 0
@@ -287,6 +289,7 @@ class CanTransport(Transport):
                 sample.seq = chk.seq("SENSOR")
                 sample.t = now
                 sample.fresh = True
+                self.round_trip.on_sample(now)
             if newest.status & 0x06:
                 faults |= FAULT_LIMIT
         if now - self._t_device_hb > self.device_timeout:
@@ -314,6 +317,7 @@ class CanTransport(Transport):
         self._send(self.codec.encode_command(u, self._cmd_counter))
         self._cmd_counter = (self._cmd_counter + 1) & 0xFF
         now = self._clock()
+        self.round_trip.on_write(now)
         if now >= self._next_hb:
             self._next_hb = max(self._next_hb + self.heartbeat_s, now)
             self._send(self.codec.encode_heartbeat_host(self._host_state,

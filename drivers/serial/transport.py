@@ -34,6 +34,7 @@ import numpy as np
 
 from drivers.base import (
     FAULT_LIMIT,
+    RoundTrip,
     FAULT_STALE,
     FAULT_WIRE,
     HandshakeError,
@@ -73,6 +74,7 @@ class SerialTransport(Transport):
 
     def __init__(self) -> None:
         super().__init__()
+        self.round_trip = RoundTrip()  # command written -> the first sample taken under it read
         self.link: SerialLink | None = None
         self.device: DeviceInfo | None = None
         self.status = 0
@@ -122,6 +124,7 @@ class SerialTransport(Transport):
         assert link is not None
         msg = link.poll()
         if msg is not None:
+            self.round_trip.on_sample(link.sample_t, msg.cmd_seq)
             sample.raw[0] = msg.theta
             sample.raw[1] = msg.psi
             sample.t = link.sample_t
@@ -150,7 +153,8 @@ class SerialTransport(Transport):
 
     def _write(self, u: np.ndarray) -> None:
         assert self.link is not None
-        self.link.send_command(u)
+        seq = self.link.send_command(u)
+        self.round_trip.on_write(self.link.clock(), seq)
 
     def _deactivate(self) -> None:
         if self.link is not None:

@@ -118,6 +118,9 @@ def full_cycle(rate: float, duration: float, rt: Mapping[str, Any], transport: s
     out = _summary(sch.lateness[:k], sch.compute[:k], sch.overruns, sch.skipped, sch.rows)
     out.update(stop=result.reason.label, rows_logged=int(rows_in_log), rows_lost=int(result.rows - rows_in_log),
                transport=transport, rt={n: r.took_effect for n, r in rr.rt.records.items()})
+    rtt = getattr(rr.transport, "round_trip", None)
+    if rtt is not None:  # the wires: command written -> sample read (see drivers.base.RoundTrip)
+        out["round_trip_us"] = rtt.stats_us()
     return out
 
 
@@ -228,7 +231,8 @@ def loop(rate: float, duration: float, transport: str, use_rt: bool, as_json: bo
     number(duration, "--duration", positive=True)
     rt = dict(RT_BENCH) if use_rt else {"gc": "freeze"}
     say = lambda m: click.echo(m, err=True)  # noqa: E731
-    say(f"smric bench loop: {rate:g} Hz, {duration:g} s per part, about {3 * duration + 10:.0f} s in all")
+    parts = 3 if transport == "sim" else 4
+    say(f"smric bench loop: {rate:g} Hz, {duration:g} s per part, about {parts * duration + 10:.0f} s in all")
     result: dict[str, Any] = {"rate": rate, "duration": duration, "machine": _machine()}
     say("compiling and warming up the tick ...")
     update_only(1000)
@@ -237,11 +241,13 @@ def loop(rate: float, duration: float, transport: str, use_rt: bool, as_json: bo
         result["update"] = update_only(min(int(duration * rate), 20_000))
         say("bare deadline loop ...")
         result["bare"] = bare_loop(rate, duration, float(rt.get("spin", 0.0)))
-    say(f"full cycle ({transport}) ...")
-    if transport == "sim":
-        result["cycle"] = full_cycle(rate, duration, rt, "sim", {})
-    else:
-        result["cycle"] = _cycle_over_emulator(rate, duration, rt, transport)
+    say("full cycle (sim) ...")
+    result["cycle"] = full_cycle(rate, duration, rt, "sim", {})
+    if transport != "sim":  # the wire beside the sim transport and the bare loop, in the same run
+        say(f"full cycle ({transport}, the CE 150 behind smric emulate) ...")
+        result[f"cycle_{transport}"] = wire = _cycle_over_emulator(rate, duration, rt, transport)
+        sim99 = result["cycle"]["lateness_us"]["p99"]
+        result[f"cycle_{transport}_vs_sim_p99"] = wire["lateness_us"]["p99"] / sim99 if sim99 > 0 else math.nan
     say("cyclictest ...")
     result["cyclictest"] = cyclictest(rate, duration, int(rt.get("priority", 80) or 80))
     bare99, cyc99 = result["bare"]["lateness_us"]["p99"], result["cycle"]["lateness_us"]["p99"]
@@ -250,9 +256,17 @@ def loop(rate: float, duration: float, transport: str, use_rt: bool, as_json: bo
         click.echo(json.dumps(result, indent=2))
         return
     click.echo(f"machine: {result['machine']}")
-    for name in ("bare", "cycle", "update", "cyclictest"):
-        click.echo(_line(name, result[name]))
+    for name in ("bare", "cycle", f"cycle_{transport}", "update", "cyclictest"):
+        if name in result:
+            click.echo(_line(name, result[name]))
     click.echo(f"cycle p99 / bare p99: {result['cycle_vs_bare_p99']:.2f}")
+    if f"cycle_{transport}" in result:
+        r = result[f"cycle_{transport}"]
+        rt_us = r.get("round_trip_us", {})
+        click.echo(f"{transport}: p99 lateness / the sim transport's: {result[f'cycle_{transport}_vs_sim_p99']:.2f}; "
+                   f"round trip (command written -> sample read) p50 {rt_us.get('p50', math.nan):.0f} us, "
+                   f"p99 {rt_us.get('p99', math.nan):.0f} us, max {rt_us.get('max', math.nan):.0f} us "
+                   f"over {rt_us.get('count', 0)} commands; rows lost {r.get('rows_lost')}")
     took = [k for k, v in result["rt"].items() if v["took_effect"]]
     click.echo(f"rt: {', '.join(took) or 'none took effect'}")
 
