@@ -205,3 +205,22 @@ def test_context_manager_normal_exit() -> None:
         t.write(np.array([0.3, 0.0, 0.0]))
     assert t.writes == [[0.3, 0.0, 0.0], [0.0, 0.0, 0.0]]
     assert "Fake" in repr(t) and "finalized" in repr(t)
+
+
+def test_round_trip_with_and_without_an_echo() -> None:
+    from drivers.base import RoundTrip
+
+    rt = RoundTrip(capacity=8)
+    rt.on_write(1.000, tag=5)
+    rt.on_write(1.001, tag=6)
+    rt.on_sample(1.0015, tag=5)   # the sample taken under command 5
+    rt.on_sample(1.0016, tag=5)   # again: counted once
+    rt.on_sample(1.0030, tag=6)
+    assert rt.n == 2 and abs(rt.values[0] - 0.0015) < 1e-12 and abs(rt.values[1] - 0.002) < 1e-12
+    nr = RoundTrip()
+    nr.on_sample(0.5)             # nothing written yet: ignored
+    nr.on_write(1.0)
+    nr.on_write(1.0005)           # the first write since the last sample counts
+    nr.on_sample(1.002)
+    s = nr.stats_us()
+    assert s["count"] == 1 and abs(s["p50"] - 2000.0) < 1e-6
