@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import select
 import stat
 import subprocess
@@ -191,7 +192,7 @@ def test_killed_c_device_is_a_clear_error_and_a_safe_stop(tmp_path: Path) -> Non
         tr.activate()
         tr.write(np.array([0.25, 0.0, 0.0]))
         _wait(tr, lambda s: s.raw[0] == 250)
-        dev.faults.disconnect_at = 0.0  # the cable is pulled: the bridge exits
+        dev.faults = dataclasses.replace(dev.faults, disconnect_at=0.0)  # the cable is pulled: the bridge exits
         plant.join(WAIT)
         assert dev.disconnected
         with pytest.raises(TransportError, match="device gone"):

@@ -25,11 +25,12 @@ import random
 import time
 import tty
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import serial
 
+from drivers.faults import FaultConfig
+from smric_cli.errors import ConfigError
 from drivers.serial.protocol import (
     PROTOCOL_VERSION,
     Command,
@@ -174,35 +175,6 @@ class DeviceProtocol:
         return self._frame(Heartbeat(int(self.state), now_us & 0xFFFFFFFF))
 
 
-@dataclass
-class FaultConfig:
-    """Faults the emulated device injects (probabilities per outgoing SAMPLE frame).
-
-    Attributes
-    ----------
-    drop, corrupt, delay, duplicate : float
-        Probability that a SAMPLE frame is dropped, has one bit flipped, is held back by
-        ``delay_s`` (so it arrives late and out of order), or is sent twice.
-    delay_s : float
-        Hold-back time of a delayed frame [s].
-    seed : int
-        RNG seed (same seed, same faults).
-    freeze_at : float or None
-        Device time [s] from which the encoder values stay at their last value.
-    disconnect_at : float or None
-        Device time [s] at which the device closes its port and goes silent.
-    """
-
-    drop: float = 0.0
-    corrupt: float = 0.0
-    delay: float = 0.0
-    duplicate: float = 0.0
-    delay_s: float = 0.005
-    seed: int = 0
-    freeze_at: float | None = None
-    disconnect_at: float | None = None
-
-
 class DeviceCommand(NamedTuple):
     """What :meth:`SerialDevice.poll` hands the plant: inputs [MU], command seq, safe flag."""
 
@@ -246,6 +218,9 @@ class SerialDevice:
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.proto = DeviceProtocol(device_id, counts_per_rev, sample_rate_hz)
         self.faults = faults or FaultConfig()
+        if self.faults.error_frame > 0 or self.faults.both_ways:
+            raise ConfigError("the serial wire has no error frames and injects faults into samples only "
+                              "(error_frame and both_ways are CAN's)", "faults")
         self._rng = random.Random(self.faults.seed)
         self._clock = clock
         self._t0 = clock()
