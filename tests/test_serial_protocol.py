@@ -66,17 +66,11 @@ def test_reject_vectors_are_counted(v: dict) -> None:
 
 @pytest.mark.parametrize("ex", VEC["exchanges"], ids=lambda e: e["name"])
 def test_python_device_follows_exchange_vectors(ex: dict) -> None:
+    from drivers.serial.vectors import play_step
+
     dev = DeviceProtocol(**ex["device"])
     for s in ex["steps"]:
-        t = s["t_us"]
-        if "rx" in s:
-            tx = dev.receive(bytes.fromhex(s["rx"]), t)
-        elif "sample" in s:
-            tx = dev.sample(*s["sample"], t)
-        elif "heartbeat" in s:
-            tx = dev.heartbeat(t)
-        else:
-            tx = dev.tick(t)
+        tx = play_step(dev, s)
         assert tx.hex() == s["tx"], s
         assert int(dev.state) == s["state"]
 

@@ -108,15 +108,7 @@ def _exchanges() -> list[dict[str, Any]]:
         out = []
         for s in steps:
             s = dict(s)
-            t = s["t_us"]
-            if "rx" in s:
-                tx = dev.receive(bytes.fromhex(s["rx"]), t)
-            elif "sample" in s:
-                tx = dev.sample(*s["sample"], t)
-            elif "heartbeat" in s:
-                tx = dev.heartbeat(t)
-            else:
-                tx = dev.tick(t)
+            tx = play_step(dev, s)
             s.update(tx=tx.hex(), state=int(dev.state), output=list(dev.cmd if dev.state == 2 else (0, 0, 0)))
             out.append(s)
         return {"name": name, "device": {"device_id": 0xCE150001, "counts_per_rev": 4096,
@@ -216,3 +208,15 @@ def c_test_input(vectors: dict[str, Any] | None = None) -> str:
             q = " ".join(str(x) for x in s["output"])
             lines.append(f"X {s['t_us']} {kind} {arg} {s['tx'] or '-'} {s['state']} {q}")
     return "\n".join(lines) + "\n"
+
+
+def play_step(dev: Any, step: dict[str, Any]) -> bytes:
+    """One step of an exchange vector on a device side: what it receives, samples or ticks; what it sends."""
+    t = step["t_us"]
+    if "rx" in step:
+        return dev.receive(bytes.fromhex(step["rx"]), t)  # type: ignore[no-any-return]
+    if "sample" in step:
+        return dev.sample(*step["sample"], t)  # type: ignore[no-any-return]
+    if "heartbeat" in step:
+        return dev.heartbeat(t)  # type: ignore[no-any-return]
+    return dev.tick(t)  # type: ignore[no-any-return]
