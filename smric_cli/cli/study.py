@@ -53,13 +53,14 @@ def _emit(out: Path | None, name: str, text: str, numbers: Any = None) -> None:
 @click.option("--config", "configs", multiple=True, default=("ce150",), show_default=True,
               help="Config(s) to put through the bar (path or shipped name); repeatable.")
 @click.option("--seeds", type=int, default=100, show_default=True, help="Test plants: seeds 0..N-1.")
+@click.option("--training", is_flag=True, help="Training plants instead: seeds 1000..1000+N-1.")
 @_SET
 @_OUT
-def bar_cmd(configs: tuple[str, ...], seeds: int, sets: tuple[str, ...], out: Path | None) -> None:
-    """Pass count and per-criterion failures of each config on the test plants."""
+def bar_cmd(configs: tuple[str, ...], seeds: int, training: bool, sets: tuple[str, ...], out: Path | None) -> None:
+    """Pass count and per-criterion failures of each config on the test (or training) plants."""
     from smric_cli.studies import ce150 as st
 
-    results = [st.bar(st.study_config(c, sets)[0], _seeds(seeds)) for c in configs]
+    results = [st.bar(st.study_config(c, sets)[0], _seeds(seeds, 1000 if training else 0)) for c in configs]
     _emit(out, "bar", st.bar_markdown(results, list(configs)), [r.summary() for r in results])
 
 
@@ -146,14 +147,8 @@ def compare_cmd(c_smric: str, c_ric: str, c_ndob: str, seeds: int, out: Path | N
     """Step metrics and pass rates of the three laws (and I-SMRIC at 0.7 beta) under uncertainty and the bar."""
     from smric_cli.studies import ce150 as st
 
-    cfgs = {"I-SMRIC": st.study_config(c_smric)[0], "RIC-ISMC": st.study_config(c_ric)[0],
-            "NDOB-ISMC (β)": st.study_config(c_ndob)[0]}
-    cfgs["I-SMRIC (0.7 β)"] = st.beta_variant(cfgs["I-SMRIC"], cfgs["NDOB-ISMC (β)"])
-    groups: dict[str, list[Any]] = {}
-    text = ""
-    for cond, make in st.CONDITIONS.items():
-        groups[cond] = [st.step_table(make(c), _seeds(seeds), label) for label, c in cfgs.items()]
-        text += f"\n### {cond}\n\n" + st.compare_markdown(groups[cond])
+    groups = st.compare(st.comparison_configs(c_smric, c_ric, c_ndob), _seeds(seeds))
+    text = "".join(f"\n### {cond}\n\n" + st.compare_markdown(tables) for cond, tables in groups.items())
     vs = st.verdicts(groups)
     text += "\n### The paper's claims, claim by claim (medians over the plants)\n\n" + st.verdict_markdown(vs)
     nums = {cond: {t.label: {"pass": t.n_pass, **{f"{m}_{'theta' if a == 0 else 'psi'}":

@@ -481,9 +481,9 @@ class StepTable:
         return f"{med:.3g} [{q1:.3g}, {q3:.3g}]"
 
 
-def step_table(cfg: Mapping[str, Any], seeds: Sequence[int], label: str) -> StepTable:
+def step_table(cfg: Mapping[str, Any], seeds: Sequence[int], label: str, with_pass: bool = True) -> StepTable:
     """Step metrics from single logged runs (:func:`trace`, the config's sensor) of plants ``seeds``,
-    and the pass count of the same plants from the batch (:func:`bar`)."""
+    and the pass count of the same plants from the batch (:func:`bar`; -1 without ``with_pass``)."""
     run = build_run(dict(cfg), "study")
     P = plant_params(run, seeds, cfg)
     vals: dict[int, dict[str, list[float]]] = {0: {k: [] for k in METRICS}, 1: {k: [] for k in METRICS}}
@@ -493,7 +493,7 @@ def step_table(cfg: Mapping[str, Any], seeds: Sequence[int], label: str) -> Step
             for k, v in step_metrics(resp, axis).items():
                 vals[axis][k].append(v)
     arr = {a: {k: np.array(v) for k, v in d.items()} for a, d in vals.items()}
-    return StepTable(label=label, seeds=tuple(seeds), values=arr, n_pass=bar(cfg, seeds).n_pass)
+    return StepTable(label=label, seeds=tuple(seeds), values=arr, n_pass=bar(cfg, seeds).n_pass if with_pass else -1)
 
 
 # ------------------------------------------------------------------------------ output
@@ -778,3 +778,19 @@ def verdict_markdown(vs: Sequence[Verdict]) -> str:
                     f"| {'θ' if v.axis == 0 else 'ψ'} | {v.ours_median:.3g} | {v.theirs_median:.3g} "
                     f"| {'**yes**' if v.holds else 'no'} |")
     return "\n".join(rows) + "\n"
+
+
+def comparison_configs(smric: str = "ce150-tuned-smric", ric: str = "ce150-ric-ismc",
+                       ndob: str = "ce150-ndob-ismc") -> dict[str, dict[str, Any]]:
+    """The four columns of Fig. 5/6: the three equally tuned laws and I-SMRIC at 0.7 times NDOB's beta."""
+    cfgs = {"I-SMRIC": study_config(smric)[0], "RIC-ISMC": study_config(ric)[0],
+            "NDOB-ISMC (β)": study_config(ndob)[0]}
+    cfgs["I-SMRIC (0.7 β)"] = beta_variant(cfgs["I-SMRIC"], cfgs["NDOB-ISMC (β)"])
+    return cfgs
+
+
+def compare(cfgs: Mapping[str, Mapping[str, Any]], seeds: Sequence[int],
+            conditions: Sequence[str] = tuple(CONDITIONS), with_pass: bool = True) -> dict[str, list[StepTable]]:
+    """Step tables of every config under every condition of :data:`CONDITIONS` on plants ``seeds``."""
+    return {cond: [step_table(CONDITIONS[cond](c), seeds, label, with_pass) for label, c in cfgs.items()]
+            for cond in conditions}
