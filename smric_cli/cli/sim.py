@@ -140,8 +140,8 @@ def _compile_notice(run: "Run") -> None:
     from smric_cli.sim import codegen
 
     if codegen.compiles(run.plant, run.law) and not codegen.is_cached(run.plant, run.law, run.sensor):
-        click.echo(f"compiling the loops of {run.plant.name} under {run.law.name} (first run only; "
-                   "cached after, usually 20-60 s) ...", err=True)
+        click.echo(f"compiling the loops of {run.plant.name} under {run.law.name} (first run only, then cached; "
+                   "about 10-30 s) ...", err=True)
 
 
 def _mc_settings(mc: dict[str, Any], seed: Any = 0) -> dict[str, Any]:
