@@ -5,6 +5,7 @@ from __future__ import annotations
 import tomllib
 
 import numpy as np
+import pytest
 from click.testing import CliRunner
 
 from smric_cli.cli.study import study
@@ -27,10 +28,10 @@ def test_plants_are_one_per_seed_and_train_test_disjoint() -> None:
 def test_shipped_design_passes_the_bar_on_ten_test_plants() -> None:
     cfg, _ = st.study_config("ce150")
     res = st.bar(cfg, SEEDS)
-    # measured: 8 of seeds 0..9 pass (two fail the azimuth RMS); no stop, no saturation > 10 %
-    assert res.n_pass == 8
+    # measured: 9 of seeds 0..9 pass (one fails the azimuth RMS); no stop, no saturation > 10 %
+    assert res.n_pass == 9
     assert not res.stop.any()
-    assert res.failures["rms_psi"].sum() == 2
+    assert res.failures["rms_psi"].sum() == 1
     assert res.failures["saturated"].sum() == 0
 
 
@@ -58,3 +59,24 @@ def test_wind_far_beyond_holds_nothing() -> None:
     # measured: 3 of these 4 plants pass at 2 mNm, below 85 %, so no swept A qualifies
     assert w.results[0].n_pass == 3
     assert w.largest_passing is None
+
+
+@pytest.mark.slow  # three laws, each compiled once for the logged engine (~20 s each here)
+def test_fig5_6_verdicts_on_six_test_plants() -> None:
+    """The paper's claims as measured (docs/ce150-design.md §6) on test plants 0..5, uncertainty alone.
+
+    The same directions as on all 100 test plants except settling: on these six, I-SMRIC settles
+    later than RIC-ISMC in elevation and a hair earlier in azimuth; on 100 it is the reverse.
+    """
+    groups = st.compare(st.comparison_configs(), range(6), ("uncertainty",), with_pass=False)
+    got = {(v.metric, v.axis, v.theirs): v.holds for v in st.verdicts(groups)}
+    ric, ndob = "RIC-ISMC", "NDOB-ISMC (β)"
+    # overshoot: holds against both competitors on both axes
+    assert all(got[("overshoot", a, c)] for a in (0, 1) for c in (ric, ndob))
+    # rise: does not hold against RIC-ISMC (either axis), nor in azimuth against NDOB-ISMC
+    assert not got[("rise", 0, ric)] and not got[("rise", 1, ric)] and not got[("rise", 1, ndob)]
+    assert got[("rise", 0, ndob)]
+    # settling: holds against NDOB-ISMC on both axes here
+    assert got[("settling", 0, ndob)] and got[("settling", 1, ndob)]
+    # steady-state error at 0.7 beta: does not hold on either axis
+    assert not got[("sse", 0, ndob)] and not got[("sse", 1, ndob)]
