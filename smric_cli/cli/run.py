@@ -10,9 +10,9 @@ from typing import Any
 
 import click
 
-from smric_cli.cli.options import config_options, gain_overrides, resolve_config
+from smric_cli.cli.options import config_from_log, config_options, gain_overrides, resolve_config
 from smric_cli.config import apply_overrides, build_run
-from smric_cli.errors import ConfigError, LogFileError
+from smric_cli.errors import ConfigError
 
 
 #: What ``--rt`` asks for.
@@ -31,30 +31,6 @@ def _status_printer(outputs: tuple[str, ...]) -> Any:
         stream.flush()
 
     return show
-
-
-def _config_from_log(path: str) -> tuple[dict[str, Any], str]:
-    """The resolved config stored in a smric log, for ``--from``."""
-    import pyarrow.parquet as pq
-
-    from smric_cli.logs.schema import FORMAT_KEY, META_KEY, READABLE_FORMATS, loads
-
-    try:
-        meta_raw = pq.read_schema(path).metadata or {}
-    except (OSError, ValueError) as exc:
-        raise LogFileError(f"{path}: not a readable Parquet log ({exc})") from None
-    if META_KEY not in meta_raw:
-        raise LogFileError(f"{path}: not a smric log (no smric metadata)")
-    meta = loads(meta_raw[META_KEY])
-    fmt = int(meta_raw.get(FORMAT_KEY, str(meta.get("format", 1)).encode()))
-    if fmt not in READABLE_FORMATS:
-        raise LogFileError(f"{path}: log format {fmt}; this smric reads formats "
-                           f"{', '.join(map(str, READABLE_FORMATS))}")
-    cfg = dict(meta.get("config") or {})
-    if not cfg:
-        raise LogFileError(f"{path}: the log holds no config to re-run")
-    cfg.pop("origin", None)
-    return cfg, f"{path}:config"
 
 
 @click.command()
@@ -117,7 +93,7 @@ def run(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], plant
     if from_log is not None:
         if config is not None:
             raise ConfigError("give either --config or --from, not both", "--from")
-        cfg, origin = _config_from_log(from_log)
+        cfg, origin = config_from_log(from_log)
         cfg = apply_overrides(cfg, list(sets))
     else:
         cfg, origin = resolve_config(config, plant, sets)

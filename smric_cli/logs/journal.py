@@ -36,7 +36,6 @@ from __future__ import annotations
 import math
 import os
 import shutil
-import tempfile
 import threading
 from pathlib import Path
 from typing import Any, Mapping

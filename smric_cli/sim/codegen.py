@@ -36,9 +36,9 @@ import numpy as np
 from types import ModuleType
 from typing import Any, Callable
 
-from plants.base import Plant, PlantCore
+from plants.base import Plant
 from smric_cli.kernels import HAVE_NUMBA, is_compiled
-from smric_cli.controllers.base import ControlLaw, LawCore
+from smric_cli.controllers.base import ControlLaw
 from smric_cli.sensors.model import SensorModel
 from smric_cli.sim import vecmath
 
@@ -193,7 +193,7 @@ def _block(plant: Plant, law: ControlLaw, sensor: SensorModel, s: Sizes, row_w: 
                               + [f"        v{fn}(CA[{i}], CV[{i}], vector)" for i, fn in enumerate(ltrig.funcs)])
         law_call = f"LAW_STEP_GIVEN(k, t, tc, m, ref, xc, g, u_lo, u_hi, {lane('CV', nla)})"
     ring = _ring(D, s.nraw, "            ", lambda r, i: f"RB[{r}, {i}, l]")
-    flags = (f"            MFLG[l] += 1.0 if peak and FLAGS(x, p) != 0 else 0.0"
+    flags = ("            MFLG[l] += 1.0 if peak and FLAGS(x, p) != 0 else 0.0"
              if plant.core.flags is not None else "")
     rb_alloc = f"\n    RB = np.zeros(({D + 1}, {s.nraw}, LANES))" if D else ""
     return f"""@_jit
@@ -408,8 +408,6 @@ def render(plant: Plant, law: ControlLaw, sensor: SensorModel, sizes: Sizes, com
         imports.insert(0, imports.pop())
     zx = _tup("0.0", s.nx)
     zu = _tup("0.0", s.nu)
-    zxc = _tup("0.0", s.nxc)
-    zss = _tup("0.0", s.nss)
     x0 = _tup("x0[{i}]", s.nx)
     row_w = lambda r: _tup("wtab[" + r + ", {i}]", s.nw)  # noqa: E731
     ref_k = _tup("rtab[k, {i}]", s.nr)
