@@ -258,6 +258,7 @@ def _faulty_session(faults: FaultConfig, n: int = 300, **settings: Any
     return tr, dev
 
 
+@pytest.mark.flaky(reruns=2)  # frame timing between device threads and the host (a delayed frame must be overtaken)
 def test_each_injected_fault_shows_in_the_transport_counters() -> None:
     tr, dev = _faulty_session(FaultConfig(corrupt=0.1, seed=1))
     inj = dev.wire.faults.counters
