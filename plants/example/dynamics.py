@@ -5,7 +5,7 @@
 ``x3' = x4 + b1 u1``,  ``x4' = b2 u2``,  ``y = (x1, x2)``.
 
 All parameters are 1 nominally, which gives the paper's plant.  The expressions keep the
-operation order of ``shared/bench/reference_loop.c`` so that the nominal plant reproduces the C
+operation order of the C reference (``smric_cli/bench/reference_loop.c``) so that the nominal plant reproduces the C
 reference bit for bit (a factor 1.0 is exact in IEEE arithmetic).
 
 The maths is written once, in the scalar cores ``rhs_given`` (the right-hand side with
