@@ -62,6 +62,9 @@ class Plant:
         parameters by name (``p.a_theta``); ``None``: they take the parameter vector.
     units
         Signal name -> unit (``"rad"``, ``"MU"``, ``"Nm"``) for the logs and reports; empty: dimensionless.
+    output_limits
+        ``(lo, hi)`` per output: the safe range a reference must stay in (the CE 150: inside its stops with a
+        margin); empty: no limits.  A run whose reference leaves it is refused before it starts.
     """
 
     name: str
@@ -82,6 +85,7 @@ class Plant:
     sensor: Mapping[str, Any] = field(default_factory=dict)
     param_type: type | None = None
     units: Mapping[str, str] = field(default_factory=dict)
+    output_limits: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         if not self.safe_output:

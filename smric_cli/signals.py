@@ -4,7 +4,8 @@ A channel's spec is one of
 
 * a number: a constant;
 * a preset name: ``"paper"`` (the paper's profile of that channel, (2)-(3)), ``"zero"``;
-* a table with ``type`` = ``constant | step | ramp | sine | square | smooth_square | random | piecewise | sum``;
+* a table with ``type`` = ``constant | step | ramp | sine | square | smooth_square | smooth_step | random |
+  piecewise | sum`` (``smooth_step``: a prefiltered step, one quintic transition);
 * a list of specs: their sum.
 
 Signals are evaluated over whole time grids with numpy (they depend on time only), together with
@@ -122,10 +123,10 @@ class SmoothSquare(Signal):
         t = np.asarray(t, dtype=np.float64)
         half = 0.5 * self.period
         init = 0.5 * (self.low + self.high) if math.isnan(self.initial) else self.initial
-        n = np.floor((t - self.start) / half)
+        n = np.floor((t - self.start) / half) if math.isfinite(half) else np.zeros(t.shape)  # one step: n = 0
         after = np.where(np.mod(n, 2) == 0, self.high, self.low)
         before = np.where(n == 0, init, np.where(np.mod(n, 2) == 0, self.low, self.high))
-        tau = np.clip((t - self.start - n * half) / self.rise, 0.0, 1.0)
+        tau = np.clip((t - self.start - (n * half if math.isfinite(half) else 0.0)) / self.rise, 0.0, 1.0)
         d = after - before
         if order == 0:
             q = tau ** 3 * (10.0 - 15.0 * tau + 6.0 * tau * tau)
@@ -206,6 +207,7 @@ _FIELDS: dict[str, tuple[type, tuple[str, ...], tuple[str, ...]]] = {
     "square": (Square, ("amplitude", "period"), ("duty", "offset")),
     "random": (Random, ("bound", "interval"), ("seed", "offset")),
     "smooth_square": (SmoothSquare, ("low", "high", "period", "rise"), ("start", "initial")),
+    "smooth_step": (SmoothSquare, ("time", "value", "rise"), ("initial",)),
 }
 
 
@@ -272,6 +274,10 @@ def parse_signal(spec: Any, where: str, channel: str = "") -> Signal:
     for positive in ("period", "interval", "rise"):
         if positive in args and args[positive] <= 0:
             raise ConfigError(f"{positive} must be > 0, got {args[positive]}", f"{where}.{positive}")
+    if kind == "smooth_step":  # a prefiltered step: one quintic transition from initial to value at time
+        value = args.pop("value")
+        args.update(low=value, high=value, period=math.inf, start=args.pop("time"),
+                    initial=args.pop("initial", 0.0))
     if kind == "smooth_square" and args["rise"] > args["period"] / 2:
         raise ConfigError(f"rise ({args['rise']} s) must fit in half a period ({args['period'] / 2} s)", f"{where}.rise")
     return cls(**args)

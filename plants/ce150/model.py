@@ -38,6 +38,9 @@ PLANT = Plant(
     sensed=(0, 2),
     sensor={"kind": "encoders", "counts_per_rev": 4096},
     param_type=Params,
+    # References stay 5 deg inside the mechanical stops (45/135 deg, +-130 deg).
+    output_limits=((NOMINAL.theta_min + math.radians(5.0), NOMINAL.theta_max - math.radians(5.0)),
+                   (-NOMINAL.psi_max + math.radians(5.0), NOMINAL.psi_max - math.radians(5.0))),
     units={"theta": "rad", "theta_dot": "rad/s", "psi": "rad", "psi_dot": "rad/s", "omega1_lag": "MU",
            "omega1": "MU", "omega2_lag": "MU", "omega2": "MU", "reaction_lag": "MU", "u1": "MU", "u2": "MU",
            "u3": "MU", "w_theta": "Nm", "w_psi": "Nm", "w_g": "1", "theta_counts": "count", "psi_counts": "count"},

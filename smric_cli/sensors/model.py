@@ -8,7 +8,7 @@ Kinds
 ``encoders``
     Each *sensed* state (the plant's ``sensed`` positions, all states by default) is read as an
     incremental encoder: ``count = floor((x + n) / q + 1/2)`` with ``q = 2 pi / counts_per_rev``
-    (``counts_per_rev = 0``: no quantisation, ``count = x + n``), seeded Gaussian noise ``n`` of
+    (``counts_per_rev > 0``), seeded Gaussian noise ``n`` of
     standard deviation ``noise`` [rad], and a delay of ``delay`` whole ticks.  The host decodes
     ``x_hat = q count`` and differentiates each output position with the Tustin discretisation of
     ``s / (tau_d s + 1)`` over the *measured* period ``dt``::
@@ -152,6 +152,9 @@ def build_sensor(plant: "Plant", spec: Mapping[str, Any] | None = None, where: s
     if kind not in KINDS:
         raise ConfigError(f"{kind!r} is not one of {', '.join(KINDS)}", f"{where}.kind")
     cpr = number(spec.get("counts_per_rev", 4096), f"{where}.counts_per_rev", nonneg=True)
+    if kind == "encoders" and cpr <= 0:
+        raise ConfigError(f"an encoder needs a resolution > 0 counts per revolution, got {cpr:g} "
+                          "(kind = 'ideal' reads exact values)", f"{where}.counts_per_rev")
     noise = number(spec.get("noise", 0.0), f"{where}.noise", nonneg=True)
     delay = spec.get("delay", 0)
     if isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= 1000:
