@@ -60,7 +60,19 @@ def test_non_integer_seed_names_the_flag(tmp_path: Path) -> None:
     assert code == 2 and "--seed" in out and "1.5" in out and "Traceback" not in out  # click's usage line
 
 
-def test_top_level_seed_is_read(tmp_path: Path) -> None:
+def test_top_level_seed_seeds_the_sensor_noise(tmp_path: Path) -> None:
+    """The config's top-level seed reaches what has no seed of its own (here the encoders' noise)."""
+    cols = []
+    for seed in ("1", "2", "1"):
+        code, out = run("sim", "--duration", "0.5", "--set", f"seed={seed}",
+                        "--set", "sensor={kind = 'encoders', counts_per_rev = 65536, noise = 1e-3}",
+                        "--out", str(tmp_path / seed), "--no-report")
+        assert code == 0, out
+        cols.append(pq.read_table(tmp_path / seed / "ric-ismc.parquet").column("m_x1"))
+    assert not cols[0].equals(cols[1]) and cols[0].equals(cols[2])
+
+
+def test_seed_flag_changes_the_monte_carlo_plants(tmp_path: Path) -> None:
     outs = []
     for seed in ("1", "2"):
         code, out = run("sim", "--monte-carlo", "4", "--duration", "0.2", "--seed", seed, "--out",
@@ -95,7 +107,7 @@ def test_unwritable_out_is_refused_before_simulating(tmp_path: Path) -> None:
     ro.mkdir()
     ro.chmod(0o500)
     code, out = run("sim", "--out", str(ro / "x"), "--no-report")
-    assert code == 2 and "--out" in out or "cannot" in out
+    assert code == 2 and "--out" in out and "cannot" in out
 
 
 def test_out_that_is_a_file_is_refused_before_simulating(tmp_path: Path) -> None:

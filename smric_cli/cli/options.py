@@ -92,3 +92,12 @@ def config_from_log(path: str) -> tuple[dict[str, Any], str]:
         raise LogFileError(f"{path}: the log holds no config to re-run")
     origin = str(cfg.pop("origin", path))
     return cfg, origin  # the scenario's own origin, so that the new log stores the very same config
+
+
+def compile_notice(run: Any) -> None:
+    """Say so when the loops of a run's plant, law and sensor are compiled for the first time (seconds, once)."""
+    from smric_cli.sim import codegen
+
+    if codegen.compiles(run.plant, run.law) and not codegen.is_cached(run.plant, run.law, run.sensor):
+        click.echo(f"compiling the loops of {run.plant.name} under {run.law.name} (first run only, then cached; "
+                   "about 10-30 s) ...", err=True)

@@ -10,7 +10,7 @@ from typing import Any
 
 import click
 
-from smric_cli.cli.options import config_from_log, config_options, gain_overrides, resolve_config
+from smric_cli.cli.options import compile_notice, config_from_log, config_options, gain_overrides, resolve_config
 from smric_cli.config import apply_overrides, build_run
 from smric_cli.errors import ConfigError
 
@@ -114,9 +114,7 @@ def run(config: str | None, sets: tuple[str, ...], gains: tuple[str, ...], plant
         wire.setdefault("period", 1.0 / rate if rate is not None else the_run.scenario.period)
     out = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{the_run.plant.name}-run"
     status = _status_printer(tuple(the_run.plant.outputs)) if show_status else None
-    from smric_cli.cli.sim import _compile_notice
-
-    _compile_notice(the_run)  # before the plant is touched: compiling is never inside the loop
+    compile_notice(the_run)  # before the plant is touched: compiling is never inside the loop
     rr = prepare(the_run, sections, transport, out=out, transport_settings=wire, rate=rate,
                  duration=duration, speed=speed, status=status, log_name=the_run.law.name)
     spd = "max" if math.isinf(rr.loop.speed) else f"{rr.loop.speed:g}x"

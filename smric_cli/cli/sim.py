@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from smric_cli.cli.options import config_from_log, config_options, gain_overrides, resolve_config
+from smric_cli.cli.options import compile_notice, config_from_log, config_options, gain_overrides, resolve_config
 from smric_cli.errors import ConfigError, SimulationError
 from smric_cli.validate import number
 
@@ -118,7 +118,7 @@ def _single(run: "Run", out: Path) -> Path:
     from smric_cli.logs.parquet import write_run
     from smric_cli.sim.engine import simulate
 
-    _compile_notice(run)
+    compile_notice(run)
     sc = run.scenario
     n_rows = int(round(sc.duration / sc.period)) + 1
     if n_rows * sc.substeps < 4_000_000:  # about a second or less: no bar
@@ -133,15 +133,6 @@ def _single(run: "Run", out: Path) -> Path:
     if not resp.completed:
         raise SimulationError(f"{run.law.name}: {resp.message}; log written to {path}", float(resp.t[-1]), str(path))
     return path
-
-
-def _compile_notice(run: "Run") -> None:
-    """Say so when the loops of this plant and controller are compiled for the first time (tens of seconds)."""
-    from smric_cli.sim import codegen
-
-    if codegen.compiles(run.plant, run.law) and not codegen.is_cached(run.plant, run.law, run.sensor):
-        click.echo(f"compiling the loops of {run.plant.name} under {run.law.name} (first run only, then cached; "
-                   "about 10-30 s) ...", err=True)
 
 
 def _mc_settings(mc: dict[str, Any], seed: Any = 0) -> dict[str, Any]:
@@ -165,7 +156,7 @@ def _monte_carlo(run: "Run", mc: dict[str, Any], out: Path) -> Path:
     n, unc = mc["n"], mc["uncertainty"]
     params = perturb(run.plant, n, unc, mc["seed"], names=mc["params"], ranges=mc["ranges"])
     onset = run.report.get("onset", 0.0)
-    _compile_notice(run)  # the batch shares the run's module: compiled with it, so this rarely prints
+    compile_notice(run)  # the batch shares the run's module: compiled with it, so this rarely prints
     with click.progressbar(length=n, label=f"Monte Carlo {run.law.name}", file=click.get_text_stream("stderr"),
                            show_eta=True) as bar:
         result = simulate_batch(run.plant, run.law, run.scenario, params, onset=onset,

@@ -124,13 +124,17 @@ class NoiseStream:
 
     def __init__(self, sensor: SensorModel) -> None:
         self._row = np.zeros(len(sensor.raw_names))
-        self._n = len(sensor.sensed) if sensor.kind == "encoders" and sensor.noise > 0 else 0
+        n = len(sensor.sensed) if sensor.kind == "encoders" and sensor.noise > 0 else 0
+        self._head = self._row[:n]  # views made once: a tick allocates nothing
+        self._draw = np.empty(n)
         self._std = sensor.noise
         self._rng = np.random.default_rng(sensor.seed)
 
     def next(self) -> np.ndarray:
-        if self._n:
-            self._row[:self._n] = self._std * self._rng.standard_normal(self._n)
+        """The next tick's noise (overwritten by the next call)."""
+        if self._draw.size:
+            self._rng.standard_normal(out=self._draw)
+            np.multiply(self._std, self._draw, out=self._head)
         return self._row
 
 

@@ -144,16 +144,15 @@ def check_run_size(plant: Plant, law: ControlLaw, scenario: Scenario, sensor: Se
                      f"{scenario.duration:g} s at a period of {scenario.period:g} s and {scenario.substeps} substeps")
 
 
-def sampled_tables(scenario: Scenario, n_logged: int = 0) -> tuple[np.ndarray, np.ndarray, int, float]:
+def sampled_tables(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, int, float]:
     """Disturbances at every RK4 stage and references at every tick, for the sampled loops.
 
-    ``n_logged`` is the number of logged values per tick the caller will allocate besides (for the
-    memory check). Returns ``(wtab, rtab, n_rows, h)``.
+    Returns ``(wtab, rtab, n_rows, h)``; tables that would not fit in memory are refused first.
     """
     n_rows = int(round(scenario.duration / scenario.period)) + 1
     n_steps = (n_rows - 1) * scenario.substeps
     check_table_size(8.0 * ((3 * n_steps + 1) * len(scenario.disturbances)
-                            + n_rows * (3 * len(scenario.references) + n_logged)),
+                            + n_rows * 3 * len(scenario.references)),
                      f"{scenario.duration:g} s at a period of {scenario.period:g} s and {scenario.substeps} substeps")
     h = scenario.period / scenario.substeps
     wtab = np.ascontiguousarray(table(scenario.disturbances, _stage_times(n_steps, h)))
