@@ -95,10 +95,10 @@ def report(runs: tuple[Path, ...], out_dir: Path | None, as_json: bool, fmt: str
         if not as_json:
             click.echo(text_table([r.label for r in rep.runs], rep.metrics))
     if summaries:
-        from smric_cli.reports import montecarlo
+        from smric_cli.reports import label_runs, montecarlo
 
         loaded = [montecarlo.load_summary(p) for p in summaries]
-        montecarlo.label_summaries(loaded)
+        label_runs(loaded)
         payload.update(montecarlo.summary_json(loaded))
         if write:
             payload["written"] += [str(p) for p in montecarlo.monte_carlo_report(summaries, out, plots=not no_plots,

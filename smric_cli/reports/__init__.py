@@ -90,8 +90,9 @@ def load_run(path: str | Path) -> Run:
     return Run(path=path, table=table, meta=meta, label=label)
 
 
-def label_runs(runs: Sequence[Run]) -> None:
-    """Make labels unique: the controller name, or the file stem where names repeat."""
+def label_runs(runs: Sequence[Any]) -> None:
+    """Make labels unique: the controller name, or the file stem where names repeat (run logs and Monte Carlo
+    summaries alike: anything with ``label`` and ``path``)."""
     counts = Counter(r.label for r in runs)
     for r in runs:
         if counts[r.label] > 1:

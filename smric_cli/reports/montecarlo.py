@@ -29,10 +29,11 @@ import html
 import json
 import math
 import os
-from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
+
+from smric_cli.reports import label_runs
 
 import numpy as np
 import pyarrow as pa
@@ -42,7 +43,7 @@ from smric_cli.logs.parquet import read_run
 from smric_cli.reports.metrics import INTEGRAL_RULE
 
 __all__ = ["Summary", "load_summary", "is_summary", "spread", "worst_plants", "paired", "monte_carlo_report",
-           "METRICS", "label_summaries", "text_summary", "summary_json"]
+           "METRICS", "text_summary", "summary_json"]
 
 #: Column prefix -> what the documents call it (and its unit: that of the output).
 METRICS = {"iae": "IAE", "eres": "residual max|e|", "emax": "max|e| after onset", "ise": "ISE"}
@@ -106,17 +107,6 @@ def load_summary(path: str | Path) -> Summary:
         raise LogFileError(f"{path}: a Monte Carlo summary with no plants: nothing to report")
     label = str((meta.get("controller") or {}).get("name") or path.stem)
     return Summary(path, table, meta, label)
-
-
-def label_summaries(summaries: Sequence[Summary]) -> None:
-    counts = Counter(s.label for s in summaries)
-    for s in summaries:
-        if counts[s.label] > 1:
-            s.label = s.path.stem
-    counts = Counter(s.label for s in summaries)
-    for s in summaries:
-        if counts[s.label] > 1:
-            s.label = str(s.path)
 
 
 def spread(s: Summary) -> dict[str, Any]:
@@ -396,7 +386,7 @@ def monte_carlo_report(paths: Sequence[str | Path], out: str | Path, *, plots: b
 
     out = prepare_output_dir(out, "Monte Carlo report folder")
     summaries = [load_summary(p) for p in paths]
-    label_summaries(summaries)
+    label_runs(summaries)
     stats = [spread(s) for s in summaries]
     pair = paired(summaries)
     images = _figures(summaries, out) if plots else []
