@@ -7,7 +7,8 @@ times with ``--load`` busy processes beside it (``python -c "while True: pass"``
 by this script, by pid), and prints, per wire and condition, how many runs exited 0 and the exit
 codes of the others, with the host's load average.  A pass is exit 0: the run reached its
 duration.  ``--wires`` picks the wires (serial, slcan, socketcand), ``--duration`` shortens the
-runs, ``--host-args`` adds to every host command (e.g. ``--rt``).
+runs, ``--conditions`` runs one half only (``quiet`` or ``load``), ``--host-args`` adds to every host command
+(e.g. ``--rt``; it comes last, so it takes the rest of the line).
 
 ``python -m smric_cli.bench.wires slcan-read`` measures, in one run, the time python-can's slcan
 bus and :class:`smric_drivers.can.slcan_bus.BufferedSlcanBus` take to take the same lines from a pty
@@ -68,10 +69,11 @@ def _stop(proc: subprocess.Popen[str]) -> None:
             proc.wait()
 
 
-def passcount(wires: list[str], runs: int, load: int, duration: float, host_args: list[str]) -> None:
+def passcount(wires: list[str], runs: int, load: int, duration: float, host_args: list[str],
+              conditions: tuple[str, ...] = ("quiet", "load")) -> None:
     print(f"# {runs} runs per wire and condition, {duration:g} s each, load {load} busy processes; "
           f"{os.cpu_count()} CPUs; host args {' '.join(host_args) or '(none)'}", flush=True)
-    for condition in ("quiet", f"load {load}"):
+    for condition in [c if c == "quiet" else f"load {load}" for c in conditions]:
         hogs: list[subprocess.Popen[bytes]] = []
         if condition != "quiet":
             hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(load)]
@@ -145,6 +147,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--load", type=int, default=2, help="busy processes for the loaded half")
     p.add_argument("--duration", type=float, default=60.0)
     p.add_argument("--wires", nargs="+", default=["serial", "slcan"], choices=sorted(EMULATE))
+    p.add_argument("--conditions", nargs="+", default=["quiet", "load"], choices=["quiet", "load"],
+                   help="which halves to run (default both, quiet first)")
     p.add_argument("--host-args", nargs=argparse.REMAINDER, default=[])
     s = sub.add_parser("slcan-read", help="python-can's slcan read against the buffered one, same run")
     s.add_argument("--ticks", type=int, default=2000)
@@ -152,7 +156,7 @@ def main(argv: list[str] | None = None) -> None:
     import smric_cli  # noqa: F401 - a checkout maps its folders to the installed names
 
     if a.what == "passcount":
-        passcount(a.wires, a.runs, a.load, a.duration, a.host_args)
+        passcount(a.wires, a.runs, a.load, a.duration, a.host_args, tuple(a.conditions))
     else:
         slcan_read(a.ticks)
 
