@@ -189,6 +189,12 @@ def test_cli_claims_small(tmp_path) -> None:
     assert r.exit_code == 0, r.output
     assert r.output.count("| nominal |") == 14 and r.output.count("| uncertainty |") == 14
     assert (tmp_path / "ce150-compare.png").stat().st_size > 1000
+    # the step tables on two worker processes: the same numbers
+    r2 = CliRunner().invoke(cli, ["study", "ce150", "claims", "--smric", "ce150-tuned-smric", "--ric-ismc",
+                                  "ce150-ric-ismc", "--ndob-ismc", "ce150-ndob-ismc", "--seeds", "2",
+                                  "--conditions", "nominal,uncertainty", "--workers", "2", "--out", str(tmp_path / "w")])
+    assert r2.exit_code == 0, r2.output
+    assert (tmp_path / "w" / "claims.json").read_text() == (tmp_path / "claims.json").read_text()
     r = CliRunner().invoke(cli, ["study", "ce150", "claims", "--smric", "a", "--smric", "b", "--ric-ismc", "c",
                                  "--ndob-ismc", "d"])
     assert r.exit_code == 2 and "--smric" in r.output

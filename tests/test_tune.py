@@ -3,6 +3,7 @@ equality (serial = two local worker processes = a Dask LocalCluster with two wor
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from pathlib import Path
@@ -77,6 +78,9 @@ def test_space_keys_and_apply() -> None:
     (['tune.seeds.test="0:1"'], "tune.seeds.test"),
     (["tune.space.c1={low = -1.0, high = 2.0, scale = 'log'}"], "tune.space.c1"),
     (["tune.cma.nosuchoption=1"], "tune.cma.nosuchoption"),
+    (["tune.duration=4.0"], "tune.duration"),   # not after the criterion's warm-up (onset 4 s)
+    (["tune.duration=21.0"], "tune.duration"),  # longer than sim.duration (20 s)
+    (["tune.duration=0.0"], "tune.duration"),
 ])
 def test_bad_input_is_refused_before_any_work_naming_the_key(tmp_path: Path, sets: list[str], key: str) -> None:
     args = ["tune", "--config", "example", "--out", str(tmp_path / "r")] + [a for s in sets for a in ("--set", s)]
@@ -146,6 +150,28 @@ def test_deterministic_for_a_seed_and_different_for_another(tmp_path: Path) -> N
     c.start(False)
     c.run()
     assert fingerprint(a) != fingerprint(c)
+
+
+def test_training_horizon_runs_the_training_plants_only_that_long(tmp_path: Path) -> None:
+    """tune.duration: each training row is the candidate judged on the shorter horizon; validation, test
+    and the chosen design keep the config's whole duration."""
+    from smric_cli.studies.criterion import evaluate
+    from smric_cli.tune.objective import score
+
+    t = tuner(tmp_path / "h", SerialExecutor())
+    t.settings = dataclasses.replace(t.settings, duration=4.5)
+    t.start(False)
+    t.run()
+    first = t.state.history[0]
+    assert first["kind"] == "training" and first["candidate"] == 0
+    start = t.space.apply(t.cfg, t.space.decode(t.space.encode(t.space.read(t.cfg))))
+    short = apply_overrides(start, ["sim.duration=4.5"])
+    crit, w = t.settings.criterion, t.settings.weights
+    j_short = score(evaluate(short, t.settings.seeds["training"], crit, "tune"), w, 0.0).objective
+    j_full = score(evaluate(start, t.settings.seeds["training"], crit, "tune"), w, 0.0).objective
+    assert first["objective"] == pytest.approx(j_short, rel=1e-12) and j_short != pytest.approx(j_full, rel=1e-6)
+    assert t.best_config()["sim"]["duration"] == 5.0
+    assert t.state.test["best"].evaluation.rms.shape[0] == len(t.settings.seeds["test"])
 
 
 class _Interrupting(SerialExecutor):

@@ -197,9 +197,10 @@ def compare_cmd(c_smric: str, c_ric: str, c_ndob: str, seeds: str, out: Path | N
 @click.option("--conditions", default="nominal,uncertainty,bar", show_default=True,
               help="Conditions: nominal (the nominal plant), uncertainty (plants, no wind or ballast), bar.")
 @_SEEDS
+@executor_options
 @_OUT
 def claims_cmd(c_smric: tuple[str, ...], c_ric: tuple[str, ...], c_ndob: tuple[str, ...], conditions: str, seeds: str,
-               out: Path | None) -> None:
+               workers: int | None, scheduler: str | None, out: Path | None) -> None:
     """Fig. 5/6 decided: each claim per tuning seed (median difference, bootstrap interval over the plants)."""
     from smric_cli.studies import ce150_render as rd
     from smric_cli.studies import ce150_steps as sx
@@ -213,8 +214,11 @@ def claims_cmd(c_smric: tuple[str, ...], c_ric: tuple[str, ...], c_ndob: tuple[s
         raise ConfigError(f"unknown condition(s) {', '.join(bad) or '(none)'}; known: {', '.join(sx.CONDITIONS)}",
                           "--conditions")
     plants = _seeds(seeds)
-    by_seed = [sx.compare(sx.comparison_configs(a, b, c), plants, conds, with_pass=False)
-               for a, b, c in zip(c_smric, c_ric, c_ndob)]
+    from smric_cli.executor import make_executor
+
+    designs = [sx.comparison_configs(a, b, c) for a, b, c in zip(c_smric, c_ric, c_ndob)]
+    with make_executor(workers, scheduler) as ex:
+        by_seed = sx.compare_many(designs, plants, conds, with_pass=False, executor=ex)
     cs = sx.claims(by_seed)
     nums = [{"condition": c.condition, "metric": c.metric, "axis": "theta" if c.axis == 0 else "psi", "ours": c.ours,
              "theirs": c.theirs, "per_seed": [list(p) for p in c.per_seed], "verdict": c.verdict} for c in cs]

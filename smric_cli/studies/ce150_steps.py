@@ -343,8 +343,30 @@ def compare(cfgs: Mapping[str, Mapping[str, Any]], seeds: Sequence[int],
             conditions: Sequence[str] = tuple(CONDITIONS), with_pass: bool = True) -> dict[str, list[StepTable]]:
     """Step tables of every config under every condition of :data:`CONDITIONS` on plants ``seeds``
     (the nominal condition: the one nominal plant)."""
-    return {cond: [step_table(CONDITIONS[cond](c), (0,) if cond == "nominal" else seeds, label, with_pass)
-                   for label, c in cfgs.items()] for cond in conditions}
+    return compare_many([cfgs], seeds, conditions, with_pass)[0]
+
+
+def step_table_task(task: tuple[Mapping[str, Any], tuple[int, ...], str, bool]) -> StepTable:
+    """:func:`step_table` of one ``(config, seeds, label, with_pass)`` (module-level: executors pickle it)."""
+    return step_table(*task)
+
+
+def compare_many(designs: Sequence[Mapping[str, Mapping[str, Any]]], seeds: Sequence[int],
+                 conditions: Sequence[str] = tuple(CONDITIONS), with_pass: bool = True,
+                 executor: Any = None) -> list[dict[str, list[StepTable]]]:
+    """:func:`compare` of each set of configs in ``designs`` (one per tuning seed), every step table one
+    task of ``executor`` (default: this process); a table depends on its task alone, so the result is the
+    same wherever it ran."""
+    from smric_cli.executor import SerialExecutor
+
+    keys = [(k, cond, label) for k, cfgs in enumerate(designs) for cond in conditions for label in cfgs]
+    tasks = [(CONDITIONS[cond](designs[k][label]), (0,) if cond == "nominal" else tuple(seeds), label, with_pass)
+             for k, cond, label in keys]
+    done = dict((executor or SerialExecutor()).imap(step_table_task, tasks))
+    out: list[dict[str, list[StepTable]]] = [{cond: [] for cond in conditions} for _ in designs]
+    for i, (k, cond, _) in enumerate(keys):
+        out[k][cond].append(done[i])
+    return out
 
 
 # ------------------------------------------------------------------------------ claims decided over tuning seeds

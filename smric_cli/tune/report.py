@@ -110,7 +110,9 @@ def write_report(tuner: Tuner, command: str) -> list[Path]:
              f"evaluations, {st.generation} generations, {st.restart + 1} run(s); executor: {tuner.executor.where}",
              f"- plants: training {s.seed_text['training']} ({len(s.seeds['training'])}), validation "
              f"{s.seed_text['validation']} ({len(s.seeds['validation'])}), test {s.seed_text['test']} "
-             f"({len(s.seeds['test'])}, evaluated once, at the end)",
+             f"({len(s.seeds['test'])}, evaluated once, at the end); horizon: training "
+             f"{tuner.training_config().get('sim', {}).get('duration', '-')} s, validation and test "
+             f"{tuner.cfg.get('sim', {}).get('duration', '-')} s",
              f"- objective: mean over plants of {s.weights.pass_:g} P + {s.weights.tracking:g} E + {s.weights.effort:g} TV "
              f"(softplus temperature {s.weights.temperature:g}); the pass criterion: onset {s.criterion.onset:g} s, "
              f"saturation <= {100 * s.criterion.sat_max:g} %, RMS limits "

@@ -14,7 +14,8 @@ best validation objective over all runs; the test plants are evaluated once, at 
 for the start design, and for nothing else.
 
 The budget counts candidate evaluations on the training plants; validation and test evaluations are
-counted apart.  ``optimizer = "random"`` (the baseline) draws each generation uniformly from the box,
+counted apart.  The training plants run ``tune.duration`` seconds when it is set (a shorter horizon that
+still holds every kind of transition); validation and test run the config's whole ``sim.duration``.  ``optimizer = "random"`` (the baseline) draws each generation uniformly from the box,
 with the same generations, plants, validation and choice.
 
 State (``DIR/state.pkl``, written atomically after every generation) holds the pycma object, numpy's
@@ -155,15 +156,22 @@ class Tuner:
 
     # ------------------------------------------------------------------ evaluation
 
+    def training_config(self) -> dict[str, Any]:
+        """The config the training plants run: the base config on the training horizon (``tune.duration``)."""
+        cfg = dict(self.cfg)
+        if self.settings.duration is not None:
+            cfg["sim"] = {**dict(cfg.get("sim") or {}), "duration": self.settings.duration}
+        return cfg
+
     def _evaluate(self, points: list[np.ndarray], seeds: tuple[int, ...], keep: bool = False,
-                  pending: dict[int, Scored] | None = None, on_done: Callable[[int], None] | None = None
-                  ) -> list[Scored]:
+                  pending: dict[int, Scored] | None = None, on_done: Callable[[int], None] | None = None,
+                  cfg: Mapping[str, Any] | None = None) -> list[Scored]:
         s = self.settings
         results: dict[int, Scored] = dict(pending or {})
         todo = [i for i in range(len(points)) if i not in results]
         if todo:
             n = max(1, min(self.n_tasks, len(todo)))
-            tasks = tasks_for(self.cfg, self.space, [points[i] for i in todo], seeds, s.criterion, s.weights, n, keep)
+            tasks = tasks_for(self.cfg if cfg is None else cfg, self.space, [points[i] for i in todo], seeds, s.criterion, s.weights, n, keep)
             from smric_cli.executor import chunks
 
             blocks = chunks(todo, n)
@@ -269,7 +277,8 @@ class Tuner:
         X = X[:remaining]
         pending = self._pending()
         J = self._evaluate(X, s.seeds["training"], pending=pending,
-                           on_done=(lambda n: self.progress(st, n)) if self.progress else None)
+                           on_done=(lambda n: self.progress(st, n)) if self.progress else None,
+                           cfg=self.training_config())
         self._rows("training", X, J)  # "evaluations": those done before this generation
         st.evaluations += len(X)
         objs = [r.objective for r in J]

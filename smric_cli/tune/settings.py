@@ -11,6 +11,8 @@
     incpopsize = 2
     validate_every = 2          # generations between validations
     patience = 4                # validations without improvement before a run counts as stagnated
+    duration = 40.0             # training horizon [s] (default: sim.duration); validation and test run the
+                                # config's whole duration, and the design keeps it
     [tune.seeds]                # plant seed ranges "A:B" (seeds A..B-1), pairwise disjoint
     training = "10000:10032"
     validation = "20000:20064"
@@ -35,7 +37,7 @@ from smric_cli.errors import ConfigError
 from smric_cli.studies.criterion import Criterion, criterion_from
 
 KEYS = {"controller", "budget", "popsize", "sigma0", "restarts", "incpopsize", "validate_every", "patience",
-        "seeds", "objective", "cma", "criterion", "space", "optimizer"}
+        "duration", "seeds", "objective", "cma", "criterion", "space", "optimizer"}
 OBJECTIVE_KEYS = {"temperature", "pass", "tracking", "effort"}
 SPLITS = ("training", "validation", "test")
 
@@ -67,6 +69,7 @@ class Settings:
     cma: Mapping[str, Any]
     criterion: Criterion
     optimizer: str = "cma"
+    duration: float | None = None  #: the training horizon [s]; None: the config's sim.duration
     seed_text: Mapping[str, str] = field(default_factory=dict)
 
 
@@ -127,6 +130,15 @@ def parse_settings(cfg: Mapping[str, Any], default_criterion: Criterion, control
             if k not in known:
                 raise ConfigError("not a pycma option (see python -c 'import cma; cma.CMAOptions(\"tol\")')",
                                   f"{where}.cma.{k}")
+    crit = criterion_from(table.get("criterion"), default_criterion, f"{where}.criterion")
+    duration = None
+    if "duration" in table:
+        full = float((cfg.get("sim") or {}).get("duration", float("inf")))
+        duration = _float(table, "duration", 0.0, where, positive=True)
+        onset = crit.onset
+        if not onset < duration <= full:
+            raise ConfigError(f"the training horizon must lie in ({onset:g}, {full:g}] s (after the criterion's "
+                              f"{onset:g} s warm-up, at most sim.duration), got {duration:g}", f"{where}.duration")
     optimizer = table.get("optimizer", "cma")
     if optimizer not in ("cma", "random"):
         raise ConfigError(f"must be 'cma' or 'random', got {optimizer!r}", f"{where}.optimizer")
@@ -136,5 +148,5 @@ def parse_settings(cfg: Mapping[str, Any], default_criterion: Criterion, control
                     restarts=_int(table, "restarts", 3, 0, where), incpopsize=_int(table, "incpopsize", 2, 1, where),
                     validate_every=_int(table, "validate_every", 2, 1, where),
                     patience=_int(table, "patience", 4, 1, where), seeds=seeds, weights=weights, cma=cma_opts,
-                    criterion=criterion_from(table.get("criterion"), default_criterion, f"{where}.criterion"),
-                    optimizer=str(optimizer), seed_text={k: str(seeds_t[k]) for k in SPLITS})
+                    criterion=crit,
+                    optimizer=str(optimizer), duration=duration, seed_text={k: str(seeds_t[k]) for k in SPLITS})
