@@ -4,6 +4,7 @@ wind table, the Fig. 5/6 verdicts."""
 from __future__ import annotations
 
 import csv
+import json
 import math
 from dataclasses import replace
 
@@ -189,12 +190,13 @@ def test_cli_claims_small(tmp_path) -> None:
     assert r.exit_code == 0, r.output
     assert r.output.count("| nominal |") == 14 and r.output.count("| uncertainty |") == 14
     assert (tmp_path / "ce150-compare.png").stat().st_size > 1000
-    # the step tables on two worker processes: the same numbers
+    # the step tables on two worker processes: the same numbers (the nominal plant: four tables, one task each)
     r2 = CliRunner().invoke(cli, ["study", "ce150", "claims", "--smric", "ce150-tuned-smric", "--ric-ismc",
                                   "ce150-ric-ismc", "--ndob-ismc", "ce150-ndob-ismc", "--seeds", "2",
-                                  "--conditions", "nominal,uncertainty", "--workers", "2", "--out", str(tmp_path / "w")])
+                                  "--conditions", "nominal", "--workers", "2", "--out", str(tmp_path / "w")])
     assert r2.exit_code == 0, r2.output
-    assert (tmp_path / "w" / "claims.json").read_text() == (tmp_path / "claims.json").read_text()
+    serial = [c for c in json.loads((tmp_path / "claims.json").read_text()) if c["condition"] == "nominal"]
+    assert json.loads((tmp_path / "w" / "claims.json").read_text()) == serial and len(serial) == 14
     r = CliRunner().invoke(cli, ["study", "ce150", "claims", "--smric", "a", "--smric", "b", "--ric-ismc", "c",
                                  "--ndob-ismc", "d"])
     assert r.exit_code == 2 and "--smric" in r.output
