@@ -10,7 +10,7 @@ from __future__ import annotations
 import itertools
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -304,20 +304,26 @@ def test_device_watchdog_zeroes_the_inputs() -> None:
 
 
 # ---------------------------------------------------------------------- fault injection
+#: Closers of what :func:`_faulty_session` opened, run by :func:`_no_leftover_threads` after each test.
+_OPEN: list[Callable[[], None]] = []
+
+
 def _faulty_session(faults: FaultConfig, n: int = 300, **settings: Any
                     ) -> tuple[CanTransport, Ce150CanDevice, list[can.Message], dict[str, int]]:
     """A virtual wire; the host connects with no faults, then ``faults`` go on (a fresh seeded injector)
     and the test thread publishes ``n`` samples at device times ``k`` ms (so the one DEVICE_STATUS and
     the heartbeats are at fixed points of the frame sequence), then releases what is delayed.
 
-    Deterministic: one thread makes every fault draw, in frame order; delayed frames are released
-    after all others.  Returns the transport, the device, every device frame a second listener on the
+    Deterministic: one thread makes every fault draw, in frame order; a frame delayed by ``delay_s``
+    goes out after the first sample published at least ``delay_s`` later (the wire's clock is the
+    test's, :meth:`WireDevice.settle` after each sample), and the rest after all others.  Returns the transport, the device, every device frame a second listener on the
     bus received (what the host was sent, as it arrived), and the injector's counters.
     """
     clock = FakeClock()  # the wire's, moved by the test: a delayed frame is released only when the test says
     wire = VirtualDevice(channel=f"test-{next(_channels)}", clock=clock.monotonic)
     dev = Ce150CanDevice(wire, heartbeat_s=1e9, status_s=1e9).start()   # no timed frames while publishing
     tr = CanTransport()
+    _OPEN.extend((dev.stop, tr.shutdown))  # closed after the test even when it fails half-way
     tr.configure(_settings(wire, limits=dict.fromkeys(
         ["bad_checksum", "counter_repeated", "counter_stale", "lost_frames", "error_frames",
          "bus_off", "wrong_dlc", "device_heartbeat_lost"]), **settings))
@@ -336,7 +342,9 @@ def _faulty_session(faults: FaultConfig, n: int = 300, **settings: Any
     for k in range(n):
         clock.now = k * 1e-3
         dev.publish(k, -k, 0x01, now=1e6 + k * 1e-3)
+        wire.settle()  # what is due by now is out before the next sample: one arrival order
     clock.now = 1e3  # every delayed frame is due
+    wire.settle()
     seen: list[can.Message] = []
 
     def drained() -> bool:
@@ -421,19 +429,29 @@ def test_error_frames_are_what_the_host_counts() -> None:
 
 
 def test_delayed_frames_arrive_late_and_the_host_sees_stale_counters() -> None:
-    tr, dev, seen, inj = _faulty_session(FaultConfig(delay=0.05, delay_s=0.003, seed=5), n=N_FAULT)
+    # 3.5 ms on the test's clock: a frame delayed at sample k goes out after sample k + 4
+    tr, dev, seen, inj = _faulty_session(FaultConfig(delay=0.05, delay_s=0.0035, seed=5), n=N_FAULT)
     ks, _ = _sensor_view(dev, seen, N_FAULT)
     assert sorted(ks) == list(range(N_FAULT))  # every frame arrives, once
-    newest, late = -1, 0
+    late_ks, newest = [], -1
     for k in ks:
-        late += k < newest
+        if k < newest:
+            late_ks.append(k)
         newest = max(newest, k)
+    on_time = [k for k in ks if k not in late_ks]
+    for k in late_ks:  # out after exactly the on-time samples published up to 3.5 ms after it
+        before = [j for j in ks[:ks.index(k)] if j not in late_ks]
+        assert before == [j for j in on_time if j <= k + 4], k
+    late = len(late_ks)
     _binomial(late, N_FAULT, 0.05, "delay")
     assert late <= inj["delayed"]  # a delayed frame newer than every undelayed one arrives in order
-    # released after every other frame: each is older than the newest; up to resync_after - 1 in a row
-    # are judged stale, then the counter is taken as restarted
-    assert 0 < tr.counters["counter_stale"] <= late
-    assert tr.counters["counter_stale"] + tr.counters["counter_resyncs"] + tr.counters["counter_skipped"] >= late
+    # each late frame left a gap (counted lost at the next frame) and then came in older (stale);
+    # runs of consecutive late samples are one skip each
+    runs = sum(1 for k in late_ks if k - 1 not in late_ks)
+    assert tr.counters["counter_stale"] == late
+    assert tr.counters["lost_frames"] == late
+    assert tr.counters["counter_skipped"] == runs
+    assert tr.counters["counter_resyncs"] == 0
     dev.stop(), tr.shutdown()
 
 
@@ -578,6 +596,8 @@ def test_handshake_timeout_and_bad_settings() -> None:
 def _no_leftover_threads() -> Iterator[None]:
     before = set(threading.enumerate())
     yield
+    while _OPEN:  # safe twice: a test that got to its own stop() has run these already
+        _OPEN.pop()()
     left = [t for t in threading.enumerate() if t not in before and t.is_alive()
             and t.name.split("-")[0] in ("slcan", "socketcand", "virtual")]
     for t in left:

@@ -81,6 +81,7 @@ class WireDevice(abc.ABC):
         self._heap: list[tuple[float, int, str, can.Message]] = []
         self._heap_cond = threading.Condition()
         self._tie = itertools.count()
+        self._releasing = 0  # frames popped from the heap and not yet written (for :meth:`settle`)
         self.started = False
 
     # ------------------------------------------------------------------ endpoint hooks
@@ -211,7 +212,22 @@ class WireDevice(abc.ABC):
     def _push(self, delay: float, direction: str, frame: can.Message) -> None:
         with self._heap_cond:
             heapq.heappush(self._heap, (self._clock() + delay, next(self._tie), direction, frame))
-            self._heap_cond.notify()
+            self._heap_cond.notify_all()  # the delay loop, not only a waiting :meth:`settle`
+
+    def settle(self, timeout: float = 5.0) -> None:
+        """Block until every delayed frame due by the clock's *now* has been written or handed over.
+
+        For a test that moves an injected clock: after it, what is delayed is exactly what is
+        not yet due, whatever the threads' scheduling.  Raises TimeoutError after ``timeout`` s.
+        """
+        deadline = time.monotonic() + timeout
+        with self._heap_cond:
+            while self._releasing or (self._heap and self._heap[0][0] <= self._clock()):
+                left = deadline - time.monotonic()
+                if left <= 0.0 or self._stop.is_set():
+                    raise TimeoutError(f"{self.kind}: delayed frames still due after {timeout} s")
+                self._heap_cond.notify_all()  # the delay loop re-reads the clock now
+                self._heap_cond.wait(min(left, 0.05))
 
     def _delay_loop(self) -> None:
         while not self._stop.is_set():
@@ -226,12 +242,18 @@ class WireDevice(abc.ABC):
                     self._heap_cond.wait(wait)
                     continue
                 _, _, direction, frame = heapq.heappop(self._heap)
-            if self.cut:
-                continue
-            if direction == "tx":
-                self._tx(frame)
-            else:
-                self._hand_over(frame)
+                self._releasing += 1
+            try:
+                if self.cut:
+                    continue
+                if direction == "tx":
+                    self._tx(frame)
+                else:
+                    self._hand_over(frame)
+            finally:
+                with self._heap_cond:
+                    self._releasing -= 1
+                    self._heap_cond.notify_all()
 
     def _io_loop(self) -> None:
         while not self._stop.is_set():
