@@ -10,7 +10,7 @@ import pytest
 from smric_plants.example import PLANT
 from smric_cli import loopgen
 from smric_cli.errors import ConfigError
-from smric_cli.controllers.example import ISMC, RIC_ISMC
+from smric_cli.controllers.example import ISMC, NDOB_ISMC, RIC_ISMC
 from smric_cli.signals import Constant, Sine, paper_w1, paper_w2
 from smric_cli.sim.batch import perturb, simulate_batch
 from smric_cli.sim.engine import Scenario, simulate
@@ -190,7 +190,8 @@ def test_variants_give_each_plant_the_bits_of_its_own_batch(method) -> None:
 
     P = perturb(PLANT, 5, 0.3, seed=4)
     sc = scenario(duration=0.2 if method == "python" else 0.5)
-    laws = [RIC_ISMC.build({"c1": c}, {"switching": sw, "phi": 0.05}) for c, sw in ((2.0, "sat"), (5.0, "sgn"), (3.0, "tanh"))]
+    # NDOB-ISMC, encoders: the module tests/test_vecmath.py's ndob-ismc case compiles too (one compile)
+    laws = [NDOB_ISMC.build({"c11": c}, {"switching": sw, "phi": 0.05}) for c, sw in ((2.0, "sat"), (5.0, "sgn"), (3.0, "tanh"))]
     sensors = [build_sensor(PLANT, {"kind": "encoders", "counts_per_rev": cpr, "tau_d": td})
                for cpr, td in ((4096, 0.01), (1024, 0.004), (2048, 0.02))]
     order = np.array([2, 0, 1, 1, 0, 2, 0, 1, 2, 2, 1, 0, 0, 1, 2])  # interleaved: lanes of one block differ

@@ -299,3 +299,17 @@ def test_a_worker_loads_what_its_parent_compiled_instead_of_compiling_it(tmp_pat
         where, need = ex.map(_worker_needs_compile, [0])[0]
     assert Path(where).parent == parent / "workers" and need is False
     assert all(cache.private(f, want_dir=False) for e in cache.entries("loops", Path(where)) for f in e.files)
+
+
+def test_two_laws_over_the_same_cores_are_one_module_and_other_cores_are_another() -> None:
+    """``ismc`` and ``ric-ismc`` run the same cores (the RIC is in the gains): one loop module, compiled
+    once; ``ndob-ismc`` has its own cores, so its own module."""
+    from smric_cli.config import build_run, load_config
+    from smric_cli.loopgen.key import loop_key
+    from smric_cli.loopgen.module import render
+
+    cfg, origin = load_config("example")
+    runs = {name: build_run(cfg, origin, name) for name in ("ismc", "ric-ismc", "ndob-ismc")}
+    assert runs["ismc"].law.core is runs["ric-ismc"].law.core
+    keys = {name: loop_key(render(r.plant, r.law, r.sensor)) for name, r in runs.items()}
+    assert keys["ismc"] == keys["ric-ismc"] != keys["ndob-ismc"]

@@ -401,3 +401,15 @@ def test_rotor_characteristic_is_odd_and_quadratic(omega: float) -> None:
     assert tau == pytest.approx(a * omega * abs(omega) + b * omega, rel=1e-15)
     assert dynamics.rotor_torque(-omega, a, b) == pytest.approx(-tau, rel=1e-15)
     assert dynamics.rotor_inverse(tau, a, b) == pytest.approx(omega, rel=1e-9)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="the compiled hover is the reference")
+def test_rest_state_is_the_compiled_hover_to_the_bit_and_importing_the_plant_compiles_nothing() -> None:
+    """X0 is evaluated as Python at import (``as_python``): the same bits as the compiled hover, and a
+    process that imports the plant compiles nothing for it (it cost every CE 150 process about 1 s)."""
+    assert X0 == tuple(float(v) for v in dynamics.hover_state(math.pi / 2, NOMINAL))
+    code = ("import smric_plants.ce150 as c; d = c.dynamics; "
+            "print(sum(len(f.signatures) for f in (d.hover_state, d.hover_inputs, d.rotor_inverse)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert out.stdout.strip() == "0", out.stdout + out.stderr

@@ -18,6 +18,7 @@ from smric_plants.example.dynamics import rhs_core
 from smric_cli.controllers.example import ISMC, NDOB_ISMC, NDOBC, RIC_ISMC
 from smric_cli.errors import ConfigError
 from smric_cli.kernels import vecmath
+from smric_cli.sensors import build_sensor
 from smric_cli.sim.batch import perturb, simulate_batch
 from smric_cli.sim.engine import Scenario, simulate
 from smric_cli.signals import Constant, paper_w1, paper_w2
@@ -116,10 +117,12 @@ def _scenario(duration: float) -> Scenario:
 @pytest.mark.parametrize("law", [RIC_ISMC.build({}, {}), ISMC.build({}, {"surface": "nominal"}),
                                  NDOB_ISMC.build({}, {})], ids=["ric-ismc", "ismc-sgn", "ndob-ismc"])
 def test_batch_vector_math_agrees_with_libm(law) -> None:
-    # 8 s spans the disturbance onset at 4 s; 70 plants fill one block and part of a second
+    # 8 s spans the disturbance onset at 4 s; 70 plants fill one block and part of a second.  NDOB-ISMC
+    # is measured by encoders: the loop module tests/test_batch.py's variants compile (one compile)
     P = perturb(PLANT, 70, 0.3, seed=5)
-    a = simulate_batch(PLANT, law, _scenario(8.0), P, onset=4.0, residual_from=6.0, vector_math=True)
-    b = simulate_batch(PLANT, law, _scenario(8.0), P, onset=4.0, residual_from=6.0, vector_math=False)
+    sensor = build_sensor(PLANT, {"kind": "encoders"}) if law.name == "ndob-ismc" else None
+    a = simulate_batch(PLANT, law, _scenario(8.0), P, onset=4.0, residual_from=6.0, vector_math=True, sensor=sensor)
+    b = simulate_batch(PLANT, law, _scenario(8.0), P, onset=4.0, residual_from=6.0, vector_math=False, sensor=sensor)
     assert a.vector_math and not b.vector_math
     np.testing.assert_array_equal(a.rows, b.rows)
     for name in ("iae", "ise", "emax", "eres", "efinal", "x_final", "xc_final"):

@@ -9,12 +9,14 @@ from smric_plants.ce150.dynamics import (TRIG_FUNCS, constrain_core, hover_state
                                    stop_flags, trig_args)
 from smric_plants.ce150.params import NOMINAL, Params
 from smric_cli.kernels import TrigSplit
+from smric_cli.kernels.jit import as_python
 
 STATES = ("theta", "theta_dot", "psi", "psi_dot", "omega1_lag", "omega1", "omega2_lag", "omega2",
           "reaction_lag")
 
 #: Hover at 90 deg at rest: the motors spun up to the hover input, the reaction filter settled.
-X0 = tuple(float(v) for v in hover_state(math.pi / 2, NOMINAL))
+#: Evaluated as Python: compiling the hover at import cost every CE 150 process about 1 s.
+X0 = tuple(float(v) for v in as_python(hover_state)(math.pi / 2, NOMINAL))
 
 PLANT = Plant(
     name="ce150",

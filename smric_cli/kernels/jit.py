@@ -9,6 +9,7 @@ same functions run as plain Python in the same loops.
 from __future__ import annotations
 
 import os
+import types
 from typing import Any, Callable, TypeVar
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -46,3 +47,31 @@ def inline(fn: F) -> F:
 def is_compiled(fn: Any) -> bool:
     """True when ``fn`` is a numba dispatcher (so the fast loop can call it)."""
     return numba is not None and isinstance(fn, numba.core.registry.CPUDispatcher)
+
+
+def as_python(fn: F) -> F:
+    """``fn`` as plain Python, and every compiled core it calls (through its module's names) too.
+
+    For a value computed once from Python, such as a plant's rest state at import: calling a
+    compiled core there compiles it and everything it calls in this process (about 1 s for the
+    CE 150's hover), which every ``smric run`` and ``smric emulate`` would pay at start.  The cores
+    are IEEE-exact in both forms (numpy's error model, no fast math, libm for the rest), so the value
+    is the same to the last bit (tested).
+    """
+    return _as_python(fn, {})
+
+
+def _as_python(fn: Any, memo: dict[int, Any]) -> Any:
+    if not is_compiled(fn):
+        return fn
+    hit = memo.get(id(fn))
+    if hit is not None:
+        return hit
+    base = fn.py_func
+    names = dict(base.__globals__)
+    out = types.FunctionType(base.__code__, names, base.__name__, base.__defaults__, base.__closure__)
+    memo[id(fn)] = out
+    for name in base.__code__.co_names:
+        if is_compiled(names.get(name)):
+            names[name] = _as_python(names[name], memo)
+    return out
