@@ -54,6 +54,9 @@ RERUN_ALLOWED = (
 #: independent tests that each start their own processes and mostly wait on them.  Every other file stays
 #: on one worker, so its module fixtures are made once and the loops it compiles are compiled once.
 SPREAD = ("tests/test_e2e_wires.py::",)
+#: Files that need the same slow compile (the CE 150 batch block, about 40 s) share a worker: on two
+#: workers the second waited on the first one's compile lock for most of it.
+SHARED = {"tests/test_tune.py": "ce150-batch", "tests/test_ce150_study.py": "ce150-batch"}
 
 
 
@@ -65,7 +68,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
                                 "RERUN_ALLOWED); remove @pytest.mark.flaky from: " + ", ".join(bad))
     for it in items:
         if not it.nodeid.startswith(SPREAD):
-            it.add_marker(pytest.mark.xdist_group(it.nodeid.split("::")[0]))
+            path = it.nodeid.split("::")[0]
+            it.add_marker(pytest.mark.xdist_group(SHARED.get(path, path)))
 
 
 def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pytest.Config) -> None:

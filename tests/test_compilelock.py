@@ -1,5 +1,6 @@
-"""One process at a time compiles a loop module (smric_cli/loopgen/compilelock.py): the lock is held while
-numba compiles, released after, taken once when compiles nest, and a process that waited loads from the cache."""
+"""One process at a time compiles a function of a loop module (smric_cli/loopgen/compilelock.py): its lock is
+held while numba compiles, released after, taken once when compiles nest, a process that waited loads from the
+cache, and another function of the same module compiles meanwhile."""
 
 from __future__ import annotations
 
@@ -44,14 +45,20 @@ class _Fake:
 
 def test_the_lock_is_held_while_compiling_released_after_and_taken_once_when_nested(tmp_path: Path) -> None:
     module = tmp_path / "smric_loop_x.py"
-    lock = tmp_path / "smric_loop_x.lock"
-    part = compilelock.one_compile_at_a_time(lambda fn: _Fake(lock), str(module))(lambda: None)
-    entry = compilelock.one_compile_at_a_time(lambda fn: _Fake(lock, part), str(module))(lambda: None)
-    assert entry.compile("(float64,)") == "compiled (float64,)"
-    assert entry.seen == [False, False] and part.seen == [False, False]  # held throughout, nested without deadlock
-    assert _free(lock)  # released
-    part.compile("(int64,)")
-    assert part.seen[-2:] == [False, False] and _free(lock)
+    lock_part, lock_entry = tmp_path / "smric_loop_x.part.lock", tmp_path / "smric_loop_x.entry.lock"
+
+    def part() -> None: ...
+
+    def entry() -> None: ...
+    p = compilelock.one_compile_at_a_time(lambda fn: _Fake(lock_part), str(module))(part)
+    e = compilelock.one_compile_at_a_time(lambda fn: _Fake(lock_entry, p), str(module))(entry)
+    assert e.compile("(float64,)") == "compiled (float64,)"
+    assert e.seen == [False, False]  # the entry's lock held throughout its compile
+    assert p.seen == [False, False]  # the part's own lock held while the entry compiles it: nested, no deadlock
+    assert _free(lock_entry) and _free(lock_part)  # released
+    p.compile("(int64,)")
+    assert p.seen[-2:] == [False, False] and _free(lock_part)
+    assert compilelock.lock_file(str(module), "entry") == str(lock_entry)
 
 
 MODULE = textwrap.dedent('''
@@ -84,7 +91,7 @@ def test_a_process_that_waited_loads_what_the_other_compiled(tmp_path: Path) -> 
     (tmp_path / "smric_loop_t.py").write_text(MODULE)
     sys.path.insert(0, str(tmp_path))
     try:
-        with compilelock.holding(str(tmp_path / "smric_loop_t.py")):  # as a compiling process holds it
+        with compilelock.holding(str(tmp_path / "smric_loop_t.py"), "entry"):  # as a compiling process holds it
             other = subprocess.Popen([sys.executable, "-c", CALL, str(tmp_path)], stdout=subprocess.PIPE, text=True,
                                      env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
             assert other.stdout is not None and other.stdout.readline() == "calling\n"
@@ -96,3 +103,22 @@ def test_a_process_that_waited_loads_what_the_other_compiled(tmp_path: Path) -> 
     finally:
         sys.path.remove(str(tmp_path))
         sys.modules.pop("smric_loop_t", None)
+
+
+PART_ONLY = textwrap.dedent('''
+    import sys
+    sys.path.insert(0, sys.argv[1])
+    import smric_loop_u as m
+    assert m.part(2.0) == 7.0
+    print(sum(m.part.stats.cache_misses.values()))
+''')
+
+
+def test_another_function_of_the_module_compiles_while_one_is_held(tmp_path: Path) -> None:
+    """The per-tick entries do not wait for another process's compile of the module's batch block: with
+    ``entry``'s lock held (as a process compiling it holds it), another process compiles ``part`` and exits."""
+    (tmp_path / "smric_loop_u.py").write_text(MODULE)
+    with compilelock.holding(str(tmp_path / "smric_loop_u.py"), "entry"):
+        other = subprocess.run([sys.executable, "-c", PART_ONLY, str(tmp_path)], capture_output=True, text=True,
+                               timeout=120, env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+        assert other.returncode == 0 and other.stdout.split() == ["1"], other.stdout + other.stderr  # compiled, unblocked

@@ -112,7 +112,9 @@ def start_emulator(wire: str, *args: str) -> Emulator:
     if wire.startswith("serial"):
         host = ["--transport", "serial", "--port", where]
     elif wire == "slcan":
-        host = ["--transport", "can", "--can-interface", "slcan", "--can-channel", where]
+        # as the emulator's printed command (and docs/wires.md): no 2 s python-can wait for a real adapter to boot
+        host = ["--transport", "can", "--can-interface", "slcan", "--can-channel", where,
+                "--set", "transport.bus_options.sleep_after_open=0"]
     else:
         h, port = where.rsplit(":", 1)
         host = ["--transport", "can", "--can-interface", "socketcand", "--can-channel", "can0",

@@ -28,7 +28,7 @@ def fake_ops(fail: bool) -> tuple[RtOps, dict[str, object]]:
 
     ops = RtOps(get_scheduler=lambda: state["sched"],  # type: ignore[arg-type,return-value]
                 set_scheduler=setter("sched"),
-                mlockall=(denied if fail else lambda: state.__setitem__("locked", True)),
+                mlockall=(denied if fail else lambda flags: state.__setitem__("locked", flags)),
                 munlockall=lambda: state.__setitem__("locked", False),
                 get_affinity=lambda: set(state["cpus"]),  # type: ignore[arg-type]
                 set_affinity=lambda c: denied() if fail else state.__setitem__("cpus", set(c)),
@@ -47,7 +47,7 @@ def test_all_applied_and_restored() -> None:
     with RtSession(ASK, ops, notices.append) as rt:
         assert sys.getswitchinterval() == pytest.approx(1e-4)
         assert state["sched"] == (os.SCHED_FIFO, 80)
-        assert state["locked"] is True and state["cpus"] == {1} and state["slack"] == 1000
+        assert state["locked"] == 1 | 2 | 4 and state["cpus"] == {1} and state["slack"] == 1000  # ONFAULT
         assert not gc.isenabled()
     assert all(r.took_effect for r in rt.records.values())
     assert notices == []
@@ -114,3 +114,31 @@ def test_from_mapping() -> None:
     assert s.cpus == (1,) and s.priority == 50
     with pytest.raises(ConfigError, match="unknown key"):
         RtSettings.from_mapping({"prio": 1})
+
+
+def test_mlock_without_onfault_falls_back_to_current_and_future() -> None:
+    """A kernel before 4.4 refuses MCL_ONFAULT with EINVAL: then MCL_CURRENT | MCL_FUTURE, said in the record."""
+    ops, state = fake_ops(fail=False)
+    calls: list[int] = []
+
+    def old_kernel(flags: int) -> None:
+        calls.append(flags)
+        if flags & 4:
+            raise OSError(errno.EINVAL, "Invalid argument")
+        state["locked"] = flags
+    ops.mlockall = old_kernel
+    with RtSession(RtSettings(mlock=True), ops, lambda _: None) as rt:
+        assert state["locked"] == 1 | 2
+    assert calls == [7, 3] and state["locked"] is False
+    assert rt.records["mlock"].took_effect and rt.records["mlock"].detail == "mlockall(MCL_CURRENT | MCL_FUTURE)"
+
+
+def test_mlock_onfault_is_what_the_kernel_takes_here() -> None:
+    """The real call with the real flags (a permission refusal is a notice, not a failure of the flag)."""
+    notices: list[str] = []
+    with RtSession(RtSettings(mlock=True), RtOps(), notices.append) as rt:
+        pass
+    rec = rt.records["mlock"]
+    assert rec.took_effect or "not permitted" in " ".join(notices) or "ENOMEM" in " ".join(notices), (rec, notices)
+    if rec.took_effect:
+        assert rec.detail == "mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT)"

@@ -4,7 +4,13 @@
 setting                   how
 ========================  ===============================================================
 ``priority``              ``os.sched_setscheduler(0, SCHED_FIFO, priority)`` (1..99)
-``mlock``                 ``mlockall(MCL_CURRENT | MCL_FUTURE)`` through libc (ctypes)
+``mlock``                 ``mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT)`` through libc
+                          (ctypes): what is resident now and every page touched later stays
+                          in RAM; the loop's pages are resident from its warm-up.  Without
+                          ``MCL_ONFAULT`` the call would first read in and pin every mapped
+                          page of every library (llvmlite alone is 100 MB): 0.15-1.7 s and
+                          600 MB per process.  Kernels before 4.4 refuse the flag
+                          (EINVAL): then ``MCL_CURRENT | MCL_FUTURE``
 ``cpus``                  ``os.sched_setaffinity(0, cpus)``
 ``timer_slack_ns``        ``prctl(PR_SET_TIMERSLACK, ns)`` through libc: how late the kernel
                           may fire our sleeps' timers (50 µs by default on Linux)
@@ -30,6 +36,7 @@ the machine some CPU if the loop spins.
 from __future__ import annotations
 
 import ctypes
+import errno
 import gc
 import os
 import sys
@@ -42,6 +49,7 @@ from smric_cli.validate import number, whole
 
 MCL_CURRENT = 1
 MCL_FUTURE = 2
+MCL_ONFAULT = 4
 PR_SET_TIMERSLACK = 29
 PR_GET_TIMERSLACK = 30
 GC_MODES = ("freeze", "off", "on")
@@ -133,8 +141,8 @@ class RtOps:
         default=lambda: (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority))
     set_scheduler: Callable[[int, int], None] = field(
         default=lambda policy, prio: os.sched_setscheduler(0, policy, os.sched_param(prio)))
-    mlockall: Callable[[], None] = field(
-        default=lambda: _check(_libc().mlockall(MCL_CURRENT | MCL_FUTURE), "mlockall"))
+    mlockall: Callable[[int], None] = field(
+        default=lambda flags: _check(_libc().mlockall(flags), "mlockall"))
     munlockall: Callable[[], None] = field(default=lambda: _check(_libc().munlockall(), "munlockall"))
     get_affinity: Callable[[], set[int]] = field(default=lambda: set(os.sched_getaffinity(0)))
     set_affinity: Callable[[Iterable[int]], None] = field(default=lambda cpus: os.sched_setaffinity(0, cpus))
@@ -271,9 +279,16 @@ class RtSession:
         return old
 
     def _mlock(self) -> str:
-        self.ops.mlockall()
+        try:
+            self.ops.mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT)
+            how = "mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT)"
+        except OSError as exc:
+            if exc.errno != errno.EINVAL:  # not permitted: the caller's one notice
+                raise
+            self.ops.mlockall(MCL_CURRENT | MCL_FUTURE)  # a kernel before 4.4
+            how = "mlockall(MCL_CURRENT | MCL_FUTURE)"
         self._undo.append(self.ops.munlockall)
-        return "mlockall(MCL_CURRENT | MCL_FUTURE)"
+        return how
 
     def _affinity(self) -> str:
         cpus = self.settings.cpus

@@ -1,16 +1,20 @@
-"""One process at a time compiles a loop module; the others wait, then load what it wrote.
+"""One process at a time compiles a function of a loop module; the others wait, then load what it wrote.
 
 Several processes often need the same loops at once: the test workers, a ``smric run`` beside the
 ``smric emulate`` it talks to, batch workers sharing a cache.  Each would compile the same functions
 (tens of seconds of CPU each) and race to write the same cache files.  So every numba function of a
-generated module compiles under an exclusive ``flock`` on the module's lock file (``<module>.lock``
-beside it in the cache); a process that waited finds numba's cache filled and loads from it
-(numba checks its disk cache first on every compile).
+generated module compiles under an exclusive ``flock`` on its own lock file (``<module>.<name>.lock``
+beside the module in the cache); a process that waited finds numba's cache filled and loads from it
+(numba checks its disk cache first on every compile).  The lock is per function, not per module: a
+process that needs the per-tick entries (``step``, ``device``) does not wait for another's 40 s compile
+of the same module's batch ``block``.
 
-Nested compiles (an entry compiling the parts it calls, a second thread) take the lock once per
+Nested compiles (an entry compiling the parts it calls, a second thread) take each lock once per
 process: the kernel's lock belongs to the open file, and numba's own compiler lock orders the threads.
-A process that holds the lock for longer than :data:`PATIENCE` seconds (stopped, or on a machine far
-slower than this one) is not waited for: the waiter compiles too, which costs time, never correctness.
+Locks are taken from caller to callee along the (acyclic) call graph, so two processes cannot wait on
+each other.  A process that holds a lock for longer than :data:`PATIENCE` seconds (stopped, or on a
+machine far slower than this one) is not waited for: the waiter compiles too, which costs time, never
+correctness.
 """
 
 from __future__ import annotations
@@ -62,15 +66,17 @@ def _release(path: str) -> None:
     os.close(fd)  # closing the last descriptor of the open file releases the flock
 
 
-def lock_file(module_file: str) -> str:
-    """The lock of the generated module ``module_file``: ``<module>.lock`` beside it."""
-    return os.path.splitext(module_file)[0] + ".lock"
+def lock_file(module_file: str, name: str) -> str:
+    """The compile lock of function ``name`` of the generated module ``module_file``: ``<module>.<name>.lock``
+    beside it (the cache counts it with its module's entry)."""
+    return f"{os.path.splitext(module_file)[0]}.{name}.lock"
 
 
 @contextmanager
-def holding(module_file: str) -> Iterator[None]:
-    """Hold the compile lock of ``module_file`` (waiting for another process's compile first), as a compile does."""
-    lock = lock_file(module_file)
+def holding(module_file: str, name: str) -> Iterator[None]:
+    """Hold the compile lock of function ``name`` of ``module_file`` (waiting for another process's compile
+    first), as its compile does."""
+    lock = lock_file(module_file, name)
     _acquire(lock)
     try:
         yield
@@ -80,10 +86,10 @@ def holding(module_file: str) -> Iterator[None]:
 
 def one_compile_at_a_time(decorator: Callable[[Callable[..., Any]], Any],
                           module_file: str) -> Callable[[Callable[..., Any]], Any]:
-    """``decorator`` (a ``numba.njit(...)``) whose dispatchers compile under the lock of ``module_file``."""
-    lock = lock_file(module_file)
+    """``decorator`` (a ``numba.njit(...)``) whose dispatchers each compile under their own lock in ``module_file``'s folder."""
 
     def wrap(fn: Callable[..., Any]) -> Any:
+        lock = lock_file(module_file, fn.__name__)
         dispatcher = decorator(fn)
         compile_ = dispatcher.compile
 

@@ -78,7 +78,8 @@ def render(plant: "Plant", law: "ControlLaw", sensor: "SensorModel", compiled: b
     # numpy's error model: a division by zero gives inf or NaN (the run or the lane then stops as
     # non-finite, as the Python loop's guard makes it) instead of a check and a raise on every
     # division, which would keep LLVM from vectorising the batch block's lane loops.
-    # One process at a time compiles the module (:mod:`~smric_cli.loopgen.compilelock`); the others load its result.
+    # One process at a time compiles each function of the module (:mod:`~smric_cli.loopgen.compilelock`); the
+    # others load its result.
     jit = ("from smric_cli.loopgen.compilelock import one_compile_at_a_time\n"
            "_jit = one_compile_at_a_time(numba.njit(cache=True, error_model='numpy'), __file__)\n"
            "_pjit = one_compile_at_a_time(numba.njit(cache=True, parallel=True, error_model='numpy'), __file__)\n"
