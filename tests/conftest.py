@@ -54,9 +54,11 @@ RERUN_ALLOWED = (
 #: independent tests that each start their own processes and mostly wait on them.  Every other file stays
 #: on one worker, so its module fixtures are made once and the loops it compiles are compiled once.
 SPREAD = ("tests/test_e2e_wires.py::",)
-#: Files that need the same slow compile (the CE 150 batch block, about 40 s) share a worker: on two
-#: workers the second waited on the first one's compile lock for most of it.
-SHARED = {"tests/test_tune.py": "ce150-batch", "tests/test_ce150_study.py": "ce150-batch"}
+#: Files that need the same slow compile share a worker: on two workers the second waited on the first
+#: one's compile lock for most of it (the CE 150 batch block, about 40 s; the example's NDOB-ISMC batch
+#: under encoders, about 15 s).
+SHARED = {"tests/test_tune.py": "ce150-batch", "tests/test_ce150_study.py": "ce150-batch",
+          "tests/test_batch.py": "example-ndob-batch", "tests/test_vecmath.py": "example-ndob-batch"}
 
 
 

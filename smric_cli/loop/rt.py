@@ -8,9 +8,9 @@ setting                   how
                           (ctypes): what is resident now and every page touched later stays
                           in RAM; the loop's pages are resident from its warm-up.  Without
                           ``MCL_ONFAULT`` the call would first read in and pin every mapped
-                          page of every library (llvmlite alone is 100 MB): 0.15-1.7 s and
-                          600 MB per process.  Kernels before 4.4 refuse the flag
-                          (EINVAL): then ``MCL_CURRENT | MCL_FUTURE``
+                          page of every library (llvmlite alone maps 100 MB): seconds at the
+                          start of every ``--rt`` process.  Kernels before 4.4 refuse the
+                          flag (EINVAL): then ``MCL_CURRENT | MCL_FUTURE``
 ``cpus``                  ``os.sched_setaffinity(0, cpus)``
 ``timer_slack_ns``        ``prctl(PR_SET_TIMERSLACK, ns)`` through libc: how late the kernel
                           may fire our sleeps' timers (50 µs by default on Linux)
