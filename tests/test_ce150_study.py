@@ -200,3 +200,21 @@ def test_cli_claims_small(tmp_path) -> None:
     r = CliRunner().invoke(cli, ["study", "ce150", "claims", "--smric", "a", "--smric", "b", "--ric-ismc", "c",
                                  "--ndob-ismc", "d"])
     assert r.exit_code == 2 and "--smric" in r.output
+
+
+def test_the_hand_design_baseline_is_the_shipped_scenario_with_its_own_gains() -> None:
+    """docs/ce150-hand-design.toml (the baseline row of docs/ce150-design.md §4) runs as it is and differs from
+    configs/ce150.toml only in the I-SMRIC gains, the differentiators' tau_d and the description."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    hand, _ = st.study_config(str(root / "docs" / "ce150-hand-design.toml"))
+    shipped, _ = st.study_config("ce150")
+    build_run(hand, "docs/ce150-hand-design.toml")
+    assert hand["controllers"]["smric"]["gains"]["lam_theta"] == 3.0  # the hand gains of §3
+    assert hand["sensor"]["tau_d"] == 0.0197
+    differs = {k for k in set(hand) | set(shipped) if hand.get(k) != shipped.get(k)}
+    assert differs == {"controllers", "sensor", "description"}, differs
+    assert {k for k in hand["controllers"] if hand["controllers"][k] != shipped["controllers"][k]} == {"smric"}
+    assert hand["controllers"]["smric"]["options"] == shipped["controllers"]["smric"]["options"]
+    assert {k for k in hand["sensor"] if hand["sensor"][k] != shipped["sensor"][k]} == {"tau_d"}
