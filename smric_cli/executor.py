@@ -175,6 +175,13 @@ class ProcessExecutor(Executor):
         if not abort:
             self._pool.shutdown(wait=True, cancel_futures=True)
             return
+        # The pool's manager thread must be joined before this returns.  shutdown(wait=False) drops the
+        # pool's reference to it unjoined, and on CPython 3.11 the thread then closed its wake-up pipe while
+        # the interpreter's exit hook wrote to it ("OSError: Bad file descriptor", a traceback after the stop
+        # line).  The handle is the pool's own attribute (no public one); absent, the old behaviour.  The
+        # order stays: shutdown first, so the manager drops the cancelled futures before it sees the workers
+        # gone (3.11 would otherwise set an exception on a cancelled future and print that).
+        manager = getattr(self._pool, "_executor_manager_thread", None)
         self._pool.shutdown(wait=False, cancel_futures=True)
         workers = [p for p in mp.active_children() if p not in self._others]
         for p in workers:
@@ -184,7 +191,9 @@ class ProcessExecutor(Executor):
             if p.is_alive():
                 p.kill()
                 p.join()
-        self._pool.shutdown(wait=True)  # its manager thread sees the workers gone and ends
+        if manager is not None:
+            manager.join(5.0)  # it sees the workers gone and ends
+        self._pool.shutdown(wait=True)
 
 
 class DaskExecutor(Executor):

@@ -150,6 +150,8 @@ def test_leaving_the_executor_on_an_exception_stops_running_tasks(tmp_path: Path
                          [int(p.name[4:]) for p in tmp_path.glob("pid-*")], "both tasks running", timeout=300)
             raise KeyboardInterrupt  # as Ctrl-C (or SIGTERM, smric_cli.errors.Terminated) raises it here
     asker.join(60)
+    # the pool's manager thread is joined, not left to race the interpreter's exit hook on its wake-up pipe
+    assert not [t for t in threading.enumerate() if type(t).__name__ == "_ExecutorManagerThread"]
     assert not list(tmp_path.glob("finished-*"))
     assert [type(e).__name__ for e in seen] == ["BrokenProcessPool"]  # the running tasks were stopped
     assert all(not Path(f"/proc/{p}").exists() or "Z" in (Path(f"/proc/{p}") / "stat").read_text().rsplit(")", 1)[1][:3]
