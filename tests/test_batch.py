@@ -210,3 +210,40 @@ def test_variants_give_each_plant_the_bits_of_its_own_batch(method) -> None:
         simulate_batch(PLANT, laws[0], sc, P, onset=0.1, sensor=sensors[0],
                        variants=[(laws[0], build_sensor(PLANT, {"kind": "encoders", "noise": 1e-3}))],
                        variant_of=np.zeros(5, dtype=int))
+
+
+def test_blocks_over_threads_give_the_bits_of_one_thread() -> None:
+    """Three blocks (150 plants, 64 lanes each) over two threads equal the same batch on one thread, bit for
+    bit; ``over_blocks`` runs every block once, on up to numba's thread setting, and passes an error on."""
+    numba = pytest.importorskip("numba")
+    import threading
+
+    from smric_cli.loopgen import threads
+
+    needs("compiled")
+    P = perturb(PLANT, 150, 0.3, seed=8)
+    sc = scenario(duration=0.2)
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        two = simulate_batch(PLANT, ISMC_NOMINAL, sc, P, onset=0.0)
+        ran: list[tuple[int, str]] = []
+        threads.over_blocks(5, lambda b: ran.append((b, threading.current_thread().name)))
+        numba.set_num_threads(1)
+        one = simulate_batch(PLANT, ISMC_NOMINAL, sc, P, onset=0.0)
+        alone: list[tuple[int, str]] = []
+        threads.over_blocks(3, lambda b: alone.append((b, threading.current_thread().name)))
+    finally:
+        numba.set_num_threads(before)
+    for name in ("iae", "ise", "emax", "eres", "efinal", "x_final", "xc_final", "rows", "sat_any", "tv_rate"):
+        np.testing.assert_array_equal(getattr(two, name), getattr(one, name), err_msg=name)
+    assert sorted(b for b, _ in ran) == [0, 1, 2, 3, 4]
+    if numba.config.NUMBA_NUM_THREADS >= 2:
+        assert all(n.startswith("smric-batch") for _, n in ran)
+    assert alone == [(0, "MainThread"), (1, "MainThread"), (2, "MainThread")]  # one thread: in the caller, in order
+
+    def boom(b: int) -> None:
+        if b == 2:
+            raise ValueError("block 2")
+    with pytest.raises(ValueError, match="block 2"):
+        threads.over_blocks(4, boom)
