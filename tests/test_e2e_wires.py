@@ -363,11 +363,13 @@ def test_plain_file_as_the_serial_port(cli, tmp_path: Path) -> None:  # type: ig
 
 
 def test_dead_pty_as_the_serial_port(cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    from smric_drivers.serial.device import open_pty
-
-    master, slave, path = open_pty()
-    os.close(slave)
-    os.close(master)  # the device side is gone: the pty no longer exists
+    # The pty of an emulator that has exited.  Not one this test closes: the kernel hands a freed pty
+    # number to the next process that opens one (an emulator on the other test worker took it once, and
+    # the run then read a live stranger's pty).  A number above every one in use is gone for the run's
+    # whole duration.
+    in_use = [int(p.name) for p in Path("/dev/pts").iterdir() if p.name.isdigit()]
+    path = f"/dev/pts/{max(in_use, default=0) + 4096}"
+    assert not os.path.exists(path)
     line = _one_line(cli("--transport", "serial", "--port", path, "--out", str(tmp_path / "run")), 2)
     assert path in line and "cannot open" in line
     assert not (tmp_path / "run").exists()
