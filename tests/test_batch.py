@@ -247,3 +247,17 @@ def test_blocks_over_threads_give_the_bits_of_one_thread() -> None:
             raise ValueError("block 2")
     with pytest.raises(ValueError, match="block 2"):
         threads.over_blocks(4, boom)
+
+
+def test_python_blocks_run_in_the_callers_thread() -> None:
+    """The Python loops hold the GIL and numpy's error state is per thread: their blocks are not spread."""
+    import threading
+
+    from smric_cli.loopgen import threads
+
+    names: list[str] = []
+    threads.over_blocks(3, lambda b: names.append(threading.current_thread().name), spread=False)
+    assert names == [threading.current_thread().name] * 3
+    res = simulate_batch(PLANT, ISMC_NOMINAL, scenario(duration=0.02), perturb(PLANT, 130, 0.3, seed=2), onset=0.0,
+                         method="python")
+    assert res.method == "python" and res.finite.all()

@@ -311,4 +311,4 @@ def batch(x0, P, GF, SPV, VI, wtab, rtab, ntab, substeps, h, period, needs_dx, u
           IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF, SAT, TV, FLG):
     over_blocks((P.shape[0] + LANES - 1) // LANES, lambda blk: block(
         blk * LANES, x0, P, GF, SPV, VI, wtab, rtab, ntab, substeps, h, period, needs_dx, u_lo, u_hi, onset,
-        resid_from, vector, IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF, SAT, TV, FLG))"""
+        resid_from, vector, IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF, SAT, TV, FLG), _THREADS)"""

@@ -23,13 +23,15 @@ def threads() -> int:
     return int(numba.get_num_threads())
 
 
-def over_blocks(n_blocks: int, run_block: Callable[[int], None]) -> None:
+def over_blocks(n_blocks: int, run_block: Callable[[int], None], spread: bool = True) -> None:
     """``run_block(b)`` for ``b`` in ``0 .. n_blocks - 1``, spread over :func:`threads` threads.
 
-    A Ctrl-C while waiting cancels the blocks not yet started; the running ones (compiled code cannot be
-    interrupted) finish first, as they did under ``prange``.
+    ``spread=False`` runs them in order in the caller's thread: the Python loops hold the GIL (nothing to
+    gain), and numpy's error state, which the caller sets, is per thread.  A Ctrl-C while waiting cancels
+    the blocks not yet started; the running ones (compiled code cannot be interrupted) finish first, as
+    they did under ``prange``.
     """
-    k = min(threads(), n_blocks)
+    k = min(threads(), n_blocks) if spread else 1
     if k <= 1:
         for b in range(n_blocks):
             run_block(b)
