@@ -191,7 +191,8 @@ def test_variants_give_each_plant_the_bits_of_its_own_batch(method) -> None:
     P = perturb(PLANT, 5, 0.3, seed=4)
     sc = scenario(duration=0.2 if method == "python" else 0.5)
     # NDOB-ISMC, encoders: the module tests/test_vecmath.py's ndob-ismc case compiles too (one compile)
-    laws = [NDOB_ISMC.build({"c11": c}, {"switching": sw, "phi": 0.05}) for c, sw in ((2.0, "sat"), (5.0, "sgn"), (3.0, "tanh"))]
+    laws = [NDOB_ISMC.build({"c11": c}, {"switching": sw, "phi": 0.05})
+            for c, sw in ((2.0, "sat"), (5.0, "sgn"), (3.0, "tanh"))]
     sensors = [build_sensor(PLANT, {"kind": "encoders", "counts_per_rev": cpr, "tau_d": td})
                for cpr, td in ((4096, 0.01), (1024, 0.004), (2048, 0.02))]
     order = np.array([2, 0, 1, 1, 0, 2, 0, 1, 2, 2, 1, 0, 0, 1, 2])  # interleaved: lanes of one block differ
@@ -249,8 +250,9 @@ def test_blocks_over_threads_give_the_bits_of_one_thread() -> None:
         threads.over_blocks(4, boom)
 
 
-def test_python_blocks_run_in_the_callers_thread() -> None:
-    """The Python loops hold the GIL and numpy's error state is per thread: their blocks are not spread."""
+def test_python_blocks_run_in_the_callers_thread(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The Python loops hold the GIL and numpy's error state is per thread: their blocks are not spread,
+    whatever the thread setting (a pool would fail this test)."""
     import threading
 
     from smric_cli.loopgen import threads
@@ -258,6 +260,11 @@ def test_python_blocks_run_in_the_callers_thread() -> None:
     names: list[str] = []
     threads.over_blocks(3, lambda b: names.append(threading.current_thread().name), spread=False)
     assert names == [threading.current_thread().name] * 3
+
+    def no_pool(*_: object, **__: object) -> None:
+        raise AssertionError("a Python batch spread its blocks over threads")
+    monkeypatch.setattr(threads, "threads", lambda: 4)
+    monkeypatch.setattr(threads, "ThreadPoolExecutor", no_pool)
     res = simulate_batch(PLANT, ISMC_NOMINAL, scenario(duration=0.02), perturb(PLANT, 130, 0.3, seed=2), onset=0.0,
-                         method="python")
+                         method="python")  # three blocks
     assert res.method == "python" and res.finite.all()

@@ -316,8 +316,9 @@ def _faulty_session(faults: FaultConfig, n: int = 300, **settings: Any
 
     Deterministic: one thread makes every fault draw, in frame order; a frame delayed by ``delay_s``
     goes out after the first sample published at least ``delay_s`` later (the wire's clock is the
-    test's, :meth:`WireDevice.settle` after each sample), and the rest after all others.  Returns the transport, the device, every device frame a second listener on the
-    bus received (what the host was sent, as it arrived), and the injector's counters.
+    test's, :meth:`WireDevice.settle` after each sample), and the rest after all others.  Returns the
+    transport, the device, every device frame a second listener on the bus received (what the host was
+    sent, as it arrived), and the injector's counters.
     """
     clock = FakeClock()  # the wire's, moved by the test: a delayed frame is released only when the test says
     wire = VirtualDevice(channel=f"test-{next(_channels)}", clock=clock.monotonic)

@@ -121,4 +121,5 @@ def test_another_function_of_the_module_compiles_while_one_is_held(tmp_path: Pat
     with compilelock.holding(str(tmp_path / "smric_loop_u.py"), "entry"):
         other = subprocess.run([sys.executable, "-c", PART_ONLY, str(tmp_path)], capture_output=True, text=True,
                                timeout=120, env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
-        assert other.returncode == 0 and other.stdout.split() == ["1"], other.stdout + other.stderr  # compiled, unblocked
+        # it compiled ``part`` itself, unblocked
+        assert other.returncode == 0 and other.stdout.split() == ["1"], other.stdout + other.stderr

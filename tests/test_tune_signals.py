@@ -133,12 +133,24 @@ def _ask(ex: Any, folder: str, seen: list[BaseException]) -> None:
         seen.append(exc)
 
 
-def test_leaving_the_executor_on_an_exception_stops_running_tasks(tmp_path: Path) -> None:
+def test_leaving_the_executor_on_an_exception_stops_running_tasks(tmp_path: Path,
+                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
     """An interrupt inside ``with ProcessExecutor(...)`` stops the workers at once: the running tasks never
-    finish (waiting for them, as a plain shutdown does, would let each run to its end)."""
+    finish (waiting for them, as a plain shutdown does, would let each run to its end), and the pool's
+    manager thread is joined before the executor is left, however long it takes to wind down."""
+    import concurrent.futures.process as cfp
+    import time
+
     from smric_cli.executor import ProcessExecutor
 
     import threading
+
+    wind_down = cfp._ExecutorManagerThread.join_executor_internals  # noqa: SLF001 - the stdlib's, slowed below
+
+    def slow_wind_down(self: Any) -> None:  # a manager thread on a loaded machine: not done when the workers are
+        time.sleep(1.0)
+        wind_down(self)
+    monkeypatch.setattr(cfp._ExecutorManagerThread, "join_executor_internals", slow_wind_down)  # noqa: SLF001
 
     seen: list[BaseException] = []
     with pytest.raises(KeyboardInterrupt):
@@ -149,9 +161,10 @@ def test_leaving_the_executor_on_an_exception_stops_running_tasks(tmp_path: Path
             pids = until(lambda: len(list(tmp_path.glob("pid-*"))) == 2 and
                          [int(p.name[4:]) for p in tmp_path.glob("pid-*")], "both tasks running", timeout=300)
             raise KeyboardInterrupt  # as Ctrl-C (or SIGTERM, smric_cli.errors.Terminated) raises it here
-    asker.join(60)
-    # the pool's manager thread is joined, not left to race the interpreter's exit hook on its wake-up pipe
+    # checked as the executor is left: the pool's manager thread is joined by then, not left to race the
+    # interpreter's exit hook on its wake-up pipe
     assert not [t for t in threading.enumerate() if type(t).__name__ == "_ExecutorManagerThread"]
+    asker.join(60)
     assert not list(tmp_path.glob("finished-*"))
     assert [type(e).__name__ for e in seen] == ["BrokenProcessPool"]  # the running tasks were stopped
     assert all(not Path(f"/proc/{p}").exists() or "Z" in (Path(f"/proc/{p}") / "stat").read_text().rsplit(")", 1)[1][:3]

@@ -27,6 +27,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any, Callable
 
 #: Each wire: the emulator's arguments, and how its first line becomes the host's arguments.
 EMULATE = {
@@ -139,19 +140,33 @@ def slcan_read(ticks: int = 2000) -> None:
     print(f"ratio {a / b:.1f}x (same run, {ticks} ticks)")
 
 
+def _at_least(low: float, kind: type = int) -> Callable[[str], Any]:
+    """An argparse type: a number of ``kind`` >= ``low`` (else one line naming the rule)."""
+    def parse(text: str) -> Any:
+        try:
+            v = kind(text)
+        except ValueError:
+            what = "whole number" if kind is int else "number"
+            raise argparse.ArgumentTypeError(f"must be a {what} >= {low:g}, got {text!r}") from None
+        if not v >= low:
+            raise argparse.ArgumentTypeError(f"must be >= {low:g}, got {text}")
+        return v
+    return parse
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(prog="python -m smric_cli.bench.wires", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="what", required=True)
     p = sub.add_parser("passcount", help="README commands N times quiet and N times under load; pass counts")
-    p.add_argument("--runs", type=int, default=20)
-    p.add_argument("--load", type=int, default=2, help="busy processes for the loaded half")
-    p.add_argument("--duration", type=float, default=60.0)
+    p.add_argument("--runs", type=_at_least(1), default=20)
+    p.add_argument("--load", type=_at_least(0), default=2, help="busy processes for the loaded half")
+    p.add_argument("--duration", type=_at_least(0.1, float), default=60.0)
     p.add_argument("--wires", nargs="+", default=["serial", "slcan"], choices=sorted(EMULATE))
     p.add_argument("--conditions", nargs="+", default=["quiet", "load"], choices=["quiet", "load"],
                    help="which halves to run (default both, quiet first)")
     p.add_argument("--host-args", nargs=argparse.REMAINDER, default=[])
     s = sub.add_parser("slcan-read", help="python-can's slcan read against the buffered one, same run")
-    s.add_argument("--ticks", type=int, default=2000)
+    s.add_argument("--ticks", type=_at_least(1), default=2000)
     a = ap.parse_args(argv)
     import smric_cli  # noqa: F401 - a checkout maps its folders to the installed names
 

@@ -303,12 +303,12 @@ def block(b0, x0, P, GF, SPV, VI, wtab, rtab, ntab, substeps, h, period, needs_d
 
 def batch_source(g: Gen) -> str:
     """``block`` and ``batch``: the blocks of a batch over threads (:mod:`~smric_cli.loopgen.threads`; the
-    compiled block releases the GIL)."""
-    return block_source(g) + """
+    compiled block releases the GIL; Python blocks hold it, so they run in the caller's thread)."""
+    return block_source(g) + f"""
 
 
 def batch(x0, P, GF, SPV, VI, wtab, rtab, ntab, substeps, h, period, needs_dx, u_lo, u_hi, onset, resid_from, vector,
           IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF, SAT, TV, FLG):
     over_blocks((P.shape[0] + LANES - 1) // LANES, lambda blk: block(
         blk * LANES, x0, P, GF, SPV, VI, wtab, rtab, ntab, substeps, h, period, needs_dx, u_lo, u_hi, onset,
-        resid_from, vector, IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF, SAT, TV, FLG), _THREADS)"""
+        resid_from, vector, IAE, ISE, EMAX, ERES, EFIN, ROWS, XF, XCF, SAT, TV, FLG), {g.compiled})"""

@@ -86,7 +86,8 @@ def holding(module_file: str, name: str) -> Iterator[None]:
 
 def one_compile_at_a_time(decorator: Callable[[Callable[..., Any]], Any],
                           module_file: str) -> Callable[[Callable[..., Any]], Any]:
-    """``decorator`` (a ``numba.njit(...)``) whose dispatchers each compile under their own lock in ``module_file``'s folder."""
+    """``decorator`` (a ``numba.njit(...)``) whose dispatchers each compile under their own lock beside
+    ``module_file``."""
 
     def wrap(fn: Callable[..., Any]) -> Any:
         lock = lock_file(module_file, fn.__name__)

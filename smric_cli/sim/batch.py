@@ -13,8 +13,8 @@ plus the number of ticks computed (``rows``; fewer than ``n_rows`` when the run 
 counted as :func:`simulate` counts its kept rows) and the final plant and controller states.
 
 The batch is the ``batch`` function of the generated loop module (:mod:`smric_cli.loopgen`):
-blocks of plants side by side, spread over threads (:mod:`smric_cli.loopgen.threads`; the compiled block releases the GIL); plain-Python
-cores run the same source as Python.  Every plant is independent, so results do not depend on the
+blocks of plants side by side, spread over threads (:mod:`smric_cli.loopgen.threads`; the compiled
+block releases the GIL); plain-Python cores run the same source as Python.  Every plant is independent, so results do not depend on the
 chunking or on the thread count.  It gives the sampled loop's numbers to the last bit, except that
 by default (``vector_math="auto"``) a plant or a law that declares its sines and cosines
 (:class:`~smric_cli.kernels.TrigSplit`) has them from libmvec, a few ulp from libm's

@@ -15,7 +15,8 @@ for the start design, and for nothing else.
 
 The budget counts candidate evaluations on the training plants; validation and test evaluations are
 counted apart.  The training plants run ``tune.duration`` seconds when it is set (a shorter horizon that
-still holds every kind of transition); validation and test run the config's whole ``sim.duration``.  ``optimizer = "random"`` (the baseline) draws each generation uniformly from the box,
+still holds every kind of transition); validation and test run the config's whole ``sim.duration``.
+``optimizer = "random"`` (the baseline) draws each generation uniformly from the box,
 with the same generations, plants, validation and choice.
 
 State (``DIR/state.pkl``, written atomically after every generation) holds the pycma object, numpy's
@@ -171,7 +172,8 @@ class Tuner:
         todo = [i for i in range(len(points)) if i not in results]
         if todo:
             n = max(1, min(self.n_tasks, len(todo)))
-            tasks = tasks_for(self.cfg if cfg is None else cfg, self.space, [points[i] for i in todo], seeds, s.criterion, s.weights, n, keep)
+            tasks = tasks_for(self.cfg if cfg is None else cfg, self.space, [points[i] for i in todo], seeds,
+                              s.criterion, s.weights, n, keep)
             from smric_cli.executor import chunks
 
             blocks = chunks(todo, n)
