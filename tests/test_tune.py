@@ -152,6 +152,30 @@ def test_deterministic_for_a_seed_and_different_for_another(tmp_path: Path) -> N
     assert fingerprint(a) != fingerprint(c)
 
 
+def test_the_first_candidate_is_the_start_design_even_at_the_edge_of_the_box(tmp_path: Path) -> None:
+    """pycma's ``inject`` takes a genotype: the start design, injected through the bound transform's
+    inverse, is the first generation's first candidate (to 1e-12) even with a gain near a bound, and pycma
+    does not warn about an orphaned injection (the phenotype injected as it was came back moved)."""
+    import warnings
+
+    import cma
+    from smric_cli.cli.tune import prepare
+
+    cfg = small_cfg()
+    law = cfg["tune"].get("controller", cfg["controller"]["name"])
+    cfg = apply_overrides(cfg, [f"controllers.{law}.gains.c1={20.0 ** 0.995}"])  # c1 in [1, 20], log: z = 0.995
+    settings, space = prepare(cfg, None, None)
+    t = Tuner(cfg=cfg, space=space, settings=settings, seed=3, out=tmp_path, executor=SerialExecutor(), n_tasks=1)
+    start = space.read(cfg)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", cma.evolution_strategy.InjectionWarning)
+        t.start(False)
+        t.run()
+    first = t.state.history[0]
+    for k, v in start.items():
+        assert first[f"p_{k}"] == pytest.approx(v, rel=1e-12), k
+
+
 def test_training_horizon_runs_the_training_plants_only_that_long(tmp_path: Path) -> None:
     """tune.duration: each training row is the candidate judged on the shorter horizon; validation, test
     and the chosen design keep the config's whole duration."""

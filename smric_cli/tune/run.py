@@ -222,7 +222,9 @@ class Tuner:
                     "verbose": -9, "maxfevals": max(1, s.budget - st.evaluations), **dict(s.cma)}
             st.es = cma.CMAEvolutionStrategy(list(x0), s.sigma0, opts)
             if st.restart == 0:  # the start design is a candidate of the first generation (as in the baseline)
-                st.es.inject([list(x0)], force=True)
+                # inject takes a genotype: through the bound transform it comes back as x0 (to the last
+                # bits), not as a point moved off the box's edge (which pycma then calls an orphan)
+                st.es.inject([list(st.es.boundary_handler.inverse(np.asarray(x0)))], force=True)
             st.np_random = np.random.get_state()
         else:
             st.es = {"x0": list(x0)}
