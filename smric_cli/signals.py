@@ -306,6 +306,17 @@ def _only(spec: dict[str, Any], allowed: set[str], where: str) -> None:
         raise ConfigError(f"unknown key(s) {', '.join(extra)}; allowed: {', '.join(sorted(allowed))}", where)
 
 
+def reference_table(signals: Sequence[Signal], times: np.ndarray, preview: float | None = None) -> np.ndarray:
+    """The reference rows a law reads at ``times``: ``(r, r', r'')`` of every output, then, for a law
+    with a ``preview`` [s] (:attr:`~smric_cli.controllers.base.ControlLaw.preview`), the same at
+    ``times + preview`` (a reference is a programme: the simulation and the rig know it ahead).
+    """
+    now = table(signals, times, orders=3)
+    if preview is None:
+        return np.ascontiguousarray(now)
+    return np.ascontiguousarray(np.hstack([now, table(signals, times + preview, orders=3)]))
+
+
 def table(signals: Sequence[Signal], times: np.ndarray, orders: int = 1) -> np.ndarray:
     """Evaluate channels at ``times``: shape ``(len(times), orders * len(signals))``.
 

@@ -39,7 +39,7 @@ def test_sigma_and_torque_signs() -> None:
     run = build_run(_hover_cfg("smric"), "test")
     g = run.law.record
     init, output = _py(laws.init_core), _py(laws.output_core)
-    ref = (math.pi / 2, 0.0, 0.0, 0.0, 0.0, 0.0)
+    ref = (math.pi / 2, 0.0, 0.0, 0.0, 0.0, 0.0) * 2  # now, and `preview` s ahead (the same: a hold)
     hover = (math.pi / 2, 0.0, 0.0, 0.0)
     xc = init(hover, ref, g)
     u0, d0 = output(0.0, hover, ref, xc, g)

@@ -18,7 +18,7 @@ from smric_cli.errors import ConfigError
 from smric_cli.sim.batch import simulate_batch
 from smric_cli.studies import ce150 as st
 from smric_cli.studies import ce150_steps as sx
-from smric_cli.studies.criterion import Criterion, Evaluation, plant_params, rate_interval
+from smric_cli.studies.criterion import Criterion, Evaluation, evaluate_many, plant_params, rate_interval
 
 SEEDS = tuple(range(10))
 
@@ -100,6 +100,29 @@ def test_rms_is_on_the_true_angles() -> None:
     keep = resp.t[:-1] >= st.ONSET  # the batch's left Riemann sum over ticks
     true = resp.x[:-1][keep][:, [0, 2]] - resp.ref[:-1][keep][:, :2]
     assert np.allclose(ev.rms[0], np.sqrt(np.mean(true ** 2, axis=0)), rtol=1e-6)
+
+
+def test_a_preview_design_in_the_batch_matches_its_single_run_and_splits_from_others() -> None:
+    """A law with a reference preview gets the batch's table with the reference ahead (its RMS equals the
+    logged single run's); designs of different previews run as separate batches, each with its own bits."""
+    base, _ = st.study_config("ce150", ["sim.duration=20.0", "controllers.smric.gains.tc_tail_ff=0.05"])
+    pv = st.with_gains(base, "smric", {"preview": 0.15})
+    ev = st.bar(pv, (3,))
+    resp = sx.trace(pv, vector=ev.params[0])
+    keep = resp.t[:-1] >= st.ONSET
+    true = resp.x[:-1][keep][:, [0, 2]] - resp.ref[:-1][keep][:, :2]
+    assert np.allclose(ev.rms[0], np.sqrt(np.mean(true ** 2, axis=0)), rtol=1e-6)
+    cfgs = [pv, base, st.with_gains(base, "smric", {"preview": 0.1})]
+    many = evaluate_many(cfgs, (10000, 10001), st.bar_criterion(base))
+    for c, e in zip(cfgs, many):
+        alone = st.bar(c, (10000, 10001))
+        assert np.array_equal(e.rms, alone.rms) and np.array_equal(e.sat, alone.sat)
+    assert not np.array_equal(many[0].rms, many[1].rms)
+    run0, run1 = build_run(cfgs[0], "test"), build_run(cfgs[1], "test")
+    with pytest.raises(ConfigError, match="preview"):
+        simulate_batch(run0.plant, run0.law, run0.scenario, np.tile(ev.params, (2, 1)), onset=5.0,
+                       sensor=run0.sensor, variants=[(run0.law, run0.sensor), (run1.law, run1.sensor)],
+                       variant_of=np.array([0, 1]))
 
 
 def test_shipped_design_on_ten_plants_and_per_plant_rows(tmp_path) -> None:

@@ -149,7 +149,7 @@ def update_only(ticks: int) -> dict[str, Any]:
     from smric_cli.logs.schema import log_schema
     from smric_cli.sensors import build_sensor
     from smric_cli.sim.engine import simulate
-    from smric_cli.signals import table
+    from smric_cli.signals import reference_table
 
     run, _ = _example_run(min(20.0, ticks * 1e-3), 1000.0)
     plant, law, sc = run.plant, run.law, run.scenario
@@ -159,10 +159,10 @@ def update_only(ticks: int) -> dict[str, Any]:
     tr = ReplayTransport()
     tr.configure({"raws": raws, "raw_names": sensor.raw_names, "input_names": plant.inputs})
     ctl = Controller(plant, law, sensor, sc.period, sc.substeps)
-    warm_up(ctl, len(sensor.raw_names), 3 * len(plant.outputs))
+    warm_up(ctl, len(sensor.raw_names), law.ref_width(len(plant.outputs)))
     cfg = safety_config({}, inputs=plant.inputs, u_min=plant.u_min, u_max=plant.u_max, outputs=plant.outputs,
                         measurements=sensor.measurements, params=plant.params)
-    refs = table(sc.references, np.arange(ticks) * sc.period, orders=3)
+    refs = reference_table(sc.references, np.arange(ticks) * sc.period, law.preview)
     schema = log_schema(plant, law, states=False, disturbances=False, raw=tr.raw_names,
                         counters=tuple(tr.counters), seq=True)
     sch = Scheduler(sc.period, n_ticks=ticks, clock=MonotonicClock(), policy=OverrunPolicy(0, 0), speed=math.inf)

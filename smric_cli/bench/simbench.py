@@ -131,7 +131,7 @@ def time_ours(n_steps: int = N_STEPS, dt: float = DT, repeats: int = 5) -> dict[
     plant, law, scenario = workload(n_steps, dt)
     final = simulate_continuous(plant, law, scenario)  # warm-up: compile or load numba's cache
     which = choose_loop(plant, law)
-    wtab, rtab, n = continuous_tables(scenario)
+    wtab, rtab, n = continuous_tables(scenario, law.preview)
     z = np.zeros(plant.n_states + len(law.states))
     x0 = np.asarray(scenario.x0, dtype=np.float64)
     params = plant.kernel_params(scenario.params)
@@ -141,7 +141,7 @@ def time_ours(n_steps: int = N_STEPS, dt: float = DT, repeats: int = 5) -> dict[
         loop(x0, params, law.record, wtab, rtab, n, scenario.step, law.needs_ydot, z)
 
     loop_s = _median_time(run_loop, repeats)
-    tables_s = _median_time(lambda: continuous_tables(scenario), repeats)
+    tables_s = _median_time(lambda: continuous_tables(scenario, law.preview), repeats)
     total_s = _median_time(lambda: simulate_continuous(plant, law, scenario), repeats)
     return {"method": "rk4", "loop": which, "n_steps": n, "dt": dt, "repeats": repeats, "loop_s": loop_s,
             "per_step_us": loop_s / n * 1e6, "tables_s": tables_s,
@@ -166,7 +166,7 @@ def time_tick(config: str = "example", controller: str = "ric-ismc", n: int = 20
     sc = run.scenario
     ctl = Controller(run.plant, run.law, run.sensor, sc.period, sc.substeps)
     plant = PlantStepper(run.plant, run.law, sc.params, sc.x0, sc.period, sc.substeps, sc.disturbances, run.sensor)
-    _, rtab, _, _ = sampled_tables(sc)
+    _, rtab, _, _ = sampled_tables(sc, run.law.preview)
     dt = ctl.nominal_dt
     times = np.empty(n)
     clock = time.perf_counter_ns

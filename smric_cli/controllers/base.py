@@ -85,6 +85,10 @@ class ControlLaw:
         Whether ``output`` reads measured output derivatives (so an ideal sensor must provide them).
     estimates
         What ``dhat*`` estimates, for plots and reports.
+    preview
+        ``None``: ``ref`` is ``(r, r', r'')`` per output at the tick.  A number ``P >= 0`` [s]: after
+        those, the same at ``t + P`` (:func:`smric_cli.signals.reference_table`), so that a
+        feed-forward can start a move before it is due.
     core
         The scalar cores.
     """
@@ -98,6 +102,11 @@ class ControlLaw:
     core: LawCore
     needs_ydot: bool = True
     estimates: str = ""
+    preview: float | None = None
+
+    def ref_width(self, n_outputs: int) -> int:
+        """Length of the ``ref`` the cores read: ``(r, r', r'')`` per output, twice with a preview."""
+        return 3 * n_outputs * (1 if self.preview is None else 2)
 
 
 @dataclass(frozen=True)

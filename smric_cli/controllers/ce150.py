@@ -3,7 +3,8 @@
 All three share the structure of (75) through the SMRIC terms (46)-(49), axis by axis
 (``i = 1`` elevation ``theta``, ``i = 2`` azimuth ``psi``), on the measurement
 ``m = (theta, psi, theta', psi')`` of the encoders and their differentiators (no true velocity,
-no motor speed is read) and the reference ``ref = (r, r', r'')``::
+no motor speed is read) and the reference ``ref = (r, r', r'')`` (then the same ``preview`` s ahead,
+read only by the tail's feed-forward)::
 
     e_i = y_i - r_i,  e_i' = v_i - r_i',  s_i = sum e_i dt
     sigma_i = e_i' + Lambda_i e_i + Gamma_i s_i                                   (73)
@@ -48,7 +49,14 @@ Tail-motor gains that depart from print (all inactive without ``lag_compensation
   (states ``m2_ff``, ``omega2_ff``), while the feedback's share (the observer's states minus the
   virtual ones, by superposition) is inverted to ``1/(T_c s+1)^2``.  The reference is noise free,
   so its path can be fast without the encoder noise that limits ``T_c``; ``tc_tail_ff = tc_tail``
-  is exactly the single-path law;
+  with ``preview = 0`` is exactly the single-path law;
+* ``preview`` [s] (reference preview): the virtual motor is driven towards the speed increment of the
+  reference ``preview`` seconds ahead (the second block of ``ref``,
+  :attr:`~smric_cli.controllers.base.ControlLaw.preview`), so the tail starts a move before it is
+  due and its lag, slowed to ``T_cf``, delivers the torque on time (about ``preview = 2 T_cf``);
+  the feedback's share still subtracts the increment of the reference now.  A rig knows its
+  reference programme ahead; no measurement enters this path.  Without a preview no command can
+  follow the 1.5 s azimuth moves on the slowest tails (``docs/ce150-design.md`` §5);
 * ``T2_design``: the tail time constant the observer and both inverses are designed on (nominal);
 * ``tail_order``: 2 inverts both lags of the feedback path, 1 the first only
   (``u = m + (T/T_c)(w_des - m)``; tried, loses azimuth tracking).
@@ -103,6 +111,7 @@ class Record(NamedTuple):
     t2d: float     #: tail-motor time constant the observer and the inverse are designed on [s]
     tail_order: int  #: order of the tail lag inverse: 2 (full) or 1 (first lag only)
     tcf2: float    #: compensated time constant of the tail's reference feed-forward [s] (= tc2: one path)
+    preview: float  #: how far ahead the feed-forward reads the reference [s] (0: the reference now)
     estimator: int  #: an :class:`Estimator`
     switching: int  #: a :class:`~smric_cli.controllers.base.Switching`
     nominal: bool
@@ -146,13 +155,20 @@ def _tail_ff(g: Record, ref: Vec, xc: Vec) -> tuple[float, float]:
     (states ``m2_ff``, ``omega2_ff``, driven by this command alone).  With ``T_cf = T_c`` the split
     is exact superposition of the single lag compensation, i.e. the law without the split.
     """
-    if g.tcf2 == g.tc2 or not g.lag_compensation:
+    if (g.tcf2 == g.tc2 and g.preview == 0.0) or not g.lag_compensation:
         return 0.0, 0.0
-    n = g.n
+    wff = _tail_ff_speed(g.n, ref[0], ref[3], ref[5])
+    wfp = _tail_ff_speed(g.n, ref[6], ref[9], ref[11])  # the reference `preview` s ahead (ref's second block)
+    return wff, _lag_command(wfp, xc[11], xc[12], g.t2d, g.tcf2, True)
+
+
+@inline
+def _tail_ff_speed(n: Params, theta_r: float, psi_r_d: float, psi_r_dd: float) -> float:
+    """The tail-speed increment about the nominal hover that adds the reference's own azimuth torque
+    ``I_psi sin(theta_r) psi_r'' + B_psi psi_r'`` (nominal model)."""
     hold = n.K_r * hover_inputs(math.pi / 2, n)[0]
-    tff = n.I_psi * max(math.sin(ref[0]), SIN_FLOOR) * ref[5] + n.B_psi * ref[3]
-    wff = rotor_inverse(hold + tff, n.a2, n.b2) - rotor_inverse(hold, n.a2, n.b2)
-    return wff, _lag_command(wff, xc[11], xc[12], g.t2d, g.tcf2, True)
+    tff = n.I_psi * max(math.sin(theta_r), SIN_FLOOR) * psi_r_dd + n.B_psi * psi_r_d
+    return rotor_inverse(hold + tff, n.a2, n.b2) - rotor_inverse(hold, n.a2, n.b2)
 
 
 @inline
@@ -303,27 +319,32 @@ def _build(name: str, est: Estimator) -> Any:
                         gam2=gains["gam_psi"], est1=gains[k1], est2=gains[k2], eta2_1=gains["eta2_theta"],
                         eta2_2=gains["eta2_psi"], phi1=gains["phi_theta"], phi2=gains["phi_psi"],
                         tc1=gains["tc_main"], tc2=gains["tc_tail"], t2d=gains["T2_design"],
-                        tail_order=int(gains["tail_order"]), tcf2=gains["tc_tail_ff"], estimator=int(est),
+                        tail_order=int(gains["tail_order"]), tcf2=gains["tc_tail_ff"], preview=gains["preview"],
+                        estimator=int(est),
                         switching=int(SWITCHING[opts["switching"]]), nominal=opts["nominal"],
                         lag_compensation=opts["lag_compensation"], bumpless=opts["bumpless"],
                         anti_windup=opts["anti_windup"], n=NOMINAL)
         for key in (k1, k2, "phi_theta", "phi_psi", "tc_main", "tc_tail", "tc_tail_ff", "T2_design"):
             if gains[key] <= 0:
                 raise ConfigError(f"must be > 0, got {gains[key]}", f"controllers.{name}.gains.{key}")
+        if not (math.isfinite(gains["preview"]) and gains["preview"] >= 0):
+            raise ConfigError(f"must be a number of seconds >= 0, got {gains['preview']}",
+                              f"controllers.{name}.gains.preview")
         if gains["tail_order"] not in (1, 2):
             raise ConfigError(f"must be 1 or 2, got {gains['tail_order']}", f"controllers.{name}.gains.tail_order")
         what = {Estimator.LEAD: "lumped disturbance torque (phase-lead RIC (76))",
                 Estimator.STATIC: "lumped disturbance torque (first-order Q RIC)",
                 Estimator.NDOB: "lumped disturbance torque (NDOB)"}[est]
         return ControlLaw(name=name, gains=dict(gains), options=opts, record=record, states=STATES,
-                          diagnostics=DIAGNOSTICS, core=_CORE, needs_ydot=True, estimates=what)
+                          diagnostics=DIAGNOSTICS, core=_CORE, needs_ydot=True, estimates=what,
+                          preview=gains["preview"])
     return build
 
 
 #: Lag-aware defaults (docs/ce150-design.md §3: `smric study ce150 tune`, stages 1-2 for smric); the printed design is configs/ce150-printed.toml.
 _COMMON = {"lam_theta": 3.0, "lam_psi": 1.5, "gam_theta": 4.5, "gam_psi": 0.25, "eta2_theta": 3.369,
            "eta2_psi": 3.960, "phi_theta": 1.084, "phi_psi": 0.423, "tc_main": 0.070, "tc_tail": 0.058,
-           "T2_design": NOMINAL.T2, "tail_order": 2.0, "tc_tail_ff": 0.03}
+           "T2_design": NOMINAL.T2, "tail_order": 2.0, "tc_tail_ff": 0.03, "preview": 0.0}
 
 SMRIC = ControllerSpec(
     name="smric", description="I-SMRIC (75): integral SMC with the phase-lead RIC (76), lag-aware options",

@@ -262,7 +262,7 @@ def prepare(run: Run, sections: Mapping[str, Any], transport_name: str, *, out: 
     from smric_cli.controllers.tick import Controller
     from smric_cli.logs.journal import JournalWriter, check_writable, estimate_bytes
     from smric_cli.logs.schema import log_schema, metadata
-    from smric_cli.signals import table
+    from smric_cli.signals import reference_table
 
     origin = str(run.config.get("origin", "config"))
     if plot is not None:
@@ -284,7 +284,7 @@ def prepare(run: Run, sections: Mapping[str, Any], transport_name: str, *, out: 
         raise ConfigError(f"--speed other than 1 runs only on a simulated transport (sim), not {transport_name!r}",
                           "--speed")
     ctl = Controller(plant, law, sensor, ls.period, sc.substeps)
-    t_step = warm_up(ctl, len(sensor.raw_names), 3 * len(plant.outputs))
+    t_step = warm_up(ctl, len(sensor.raw_names), law.ref_width(len(plant.outputs)))
     period = ctl.nominal_dt  # exactly the simulation's period (bit-identical lockstep)
     n_ticks = ls.n_ticks
     clock = clock or MonotonicClock(spin=rt_settings.spin)
@@ -311,7 +311,7 @@ def prepare(run: Run, sections: Mapping[str, Any], transport_name: str, *, out: 
                             params=plant.params, where=f"{origin}:safety")
         safety = Safety(cfg, sensor.measurements, period)
         # the simulation's reference table (same times, so lockstep runs match it bit for bit)
-        refs = np.ascontiguousarray(table(sc.references, np.arange(n_ticks) * ls.period, orders=3))
+        refs = reference_table(sc.references, np.arange(n_ticks) * ls.period, law.preview)
         known_truth = cls.simulated
         log_plant = dataclasses.replace(plant, measurements=tuple(sensor.measurements))
         log_law = dataclasses.replace(law, states=tuple(ctl.states))

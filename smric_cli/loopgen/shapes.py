@@ -25,7 +25,7 @@ class Sizes:
     nu: int         # inputs
     nw: int         # disturbances
     nm: int         # measurements
-    nr: int         # reference values (r, r', r'' per output)
+    nr: int         # reference values (r, r', r'' per output; twice for a law with a preview)
     nxc: int        # law states
     nd: int         # law diagnostics
     ny: int         # outputs
@@ -37,7 +37,7 @@ class Sizes:
 def sizes_of(plant: "Plant", law: "ControlLaw", sensor: "SensorModel") -> Sizes:
     """The :class:`Sizes` of ``plant`` under ``law`` measured by ``sensor``."""
     return Sizes(nx=plant.n_states, nu=len(plant.inputs), nw=len(plant.disturbances),
-                 nm=len(sensor.measurements), nr=3 * len(plant.outputs), nxc=len(law.states),
+                 nm=len(sensor.measurements), nr=law.ref_width(len(plant.outputs)), nxc=len(law.states),
                  nd=len(law.diagnostics), ny=len(plant.outputs), nraw=len(sensor.raw_names),
                  nss=len(sensor.states), delay=sensor.delay)
 

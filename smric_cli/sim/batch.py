@@ -294,7 +294,7 @@ def simulate_batch(plant: Plant, law: ControlLaw, scenario: "Scenario", params: 
                           "monte_carlo.params")
     from smric_cli.sim.engine import choose_loop, sampled_tables  # engine imports batch's siblings
 
-    wtab, rtab, n_rows, h = sampled_tables(scenario)
+    wtab, rtab, n_rows, h = sampled_tables(scenario, law.preview)
     B, ny, nx, nxc = P.shape[0], len(plant.outputs), plant.n_states, len(law.states)
     res = {k: np.zeros((B, ny)) for k in ("iae", "ise", "emax", "eres", "efinal")}
     rows = np.zeros(B, dtype=np.int64)
@@ -363,6 +363,9 @@ def _variant_rows(law: ControlLaw, sensor: SensorModel, variants: "Sequence[tupl
         if vl.name != law.name or type(vl.record) is not type(law.record) or record_kinds(vl.record) != ref:
             raise ConfigError(f"a batch variant must be a {law.name!r} law with the same record layout, "
                               f"got {vl.name!r}", "controller")
+        if vl.preview != law.preview:  # the reference table is the batch's: one preview for every lane
+            raise ConfigError(f"a batch variant must have the batch's reference preview ({law.preview}), got "
+                              f"{vl.preview}", f"controllers.{law.name}.gains.preview")
         if (vs.signature, vs.noise, vs.seed, vs.kind) != (sensor.signature, sensor.noise, sensor.seed, sensor.kind):
             raise ConfigError("a batch variant's sensor must have the batch's structure and noise "
                               f"({sensor.signature}, noise {sensor.noise}), got ({vs.signature}, noise {vs.noise})",

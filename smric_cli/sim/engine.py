@@ -13,7 +13,7 @@ from smric_plants.base import Plant
 from smric_cli.controllers.base import ControlLaw
 from smric_cli.errors import ConfigError
 from smric_cli.sensors import SensorModel, build_sensor
-from smric_cli.signals import Signal, table
+from smric_cli.signals import Signal, reference_table, table
 from smric_cli import loopgen
 
 
@@ -144,30 +144,33 @@ def check_run_size(plant: Plant, law: ControlLaw, scenario: Scenario, sensor: Se
                      f"{scenario.duration:g} s at a period of {scenario.period:g} s and {scenario.substeps} substeps")
 
 
-def sampled_tables(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, int, float]:
+def sampled_tables(scenario: Scenario, preview: float | None = None) -> tuple[np.ndarray, np.ndarray, int, float]:
     """Disturbances at every RK4 stage and references at every tick, for the sampled loops.
 
-    Returns ``(wtab, rtab, n_rows, h)``; tables that would not fit in memory are refused first.
+    ``preview`` is the law's (:attr:`~smric_cli.controllers.base.ControlLaw.preview`).  Returns
+    ``(wtab, rtab, n_rows, h)``; tables that would not fit in memory are refused first.
     """
     n_rows = int(round(scenario.duration / scenario.period)) + 1
     n_steps = (n_rows - 1) * scenario.substeps
     check_table_size(8.0 * ((3 * n_steps + 1) * len(scenario.disturbances)
-                            + n_rows * 3 * len(scenario.references)),
+                            + n_rows * 3 * len(scenario.references) * (1 if preview is None else 2)),
                      f"{scenario.duration:g} s at a period of {scenario.period:g} s and {scenario.substeps} substeps")
     h = scenario.period / scenario.substeps
     wtab = np.ascontiguousarray(table(scenario.disturbances, _stage_times(n_steps, h)))
-    rtab = np.ascontiguousarray(table(scenario.references, np.arange(n_rows) * scenario.period, orders=3))
+    rtab = reference_table(scenario.references, np.arange(n_rows) * scenario.period, preview)
     return wtab, rtab, n_rows, h
 
 
-def continuous_tables(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, int]:
-    """Disturbances and references at every RK4 stage, for the continuous loops: ``(wtab, rtab, n_steps)``."""
+def continuous_tables(scenario: Scenario, preview: float | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+    """Disturbances and references at every RK4 stage, for the continuous loops: ``(wtab, rtab, n_steps)``
+    (``preview`` as for :func:`sampled_tables`)."""
     n_steps = int(round(scenario.duration / scenario.step))
-    check_table_size(8.0 * (3 * n_steps + 1) * (len(scenario.disturbances) + 3 * len(scenario.references)),
+    n_ref = 3 * len(scenario.references) * (1 if preview is None else 2)
+    check_table_size(8.0 * (3 * n_steps + 1) * (len(scenario.disturbances) + n_ref),
                      f"{scenario.duration:g} s at a step of {scenario.step:g} s")
     stage_t = _stage_times(n_steps, scenario.step)
     wtab = np.ascontiguousarray(table(scenario.disturbances, stage_t))
-    rtab = np.ascontiguousarray(table(scenario.references, stage_t, orders=3))
+    rtab = reference_table(scenario.references, stage_t, preview)
     return wtab, rtab, n_steps
 
 
@@ -206,7 +209,7 @@ def simulate(plant: Plant, law: ControlLaw, scenario: Scenario, loop: str = "aut
                           "controller.period")
     nu, nx = len(plant.inputs), plant.n_states
     check_run_size(plant, law, scenario, sensor)
-    wtab, rtab, n_rows, h = sampled_tables(scenario)
+    wtab, rtab, n_rows, h = sampled_tables(scenario, law.preview)
     n_steps = (n_rows - 1) * scenario.substeps
     t = np.arange(n_rows) * scenario.period
     X = np.zeros((n_rows, nx))
@@ -257,7 +260,7 @@ def simulate_continuous(plant: Plant, law: ControlLaw, scenario: Scenario, loop:
         raise ConfigError(f"{law.name} has difference equations (a sampled law): it needs a controller period > 0",
                           "controller.period")
     h = scenario.step
-    wtab, rtab, n_steps = continuous_tables(scenario)
+    wtab, rtab, n_steps = continuous_tables(scenario, law.preview)
     z = np.zeros(plant.n_states + len(law.states))
     x0 = np.asarray(scenario.x0, dtype=np.float64)
     which = choose_loop(plant, law, loop)

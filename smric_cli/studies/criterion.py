@@ -296,13 +296,15 @@ def _judged(run: Run, seeds: Sequence[int], criterion: Criterion, P: np.ndarray,
 
 def _batch_key(run: Run, cfg: Mapping[str, Any]) -> Any:
     """What designs must share to be lanes of one batch: everything but the law's numbers and the
-    sensor's parameters (the plants drawn, the scenario, the loop's structure)."""
+    sensor's parameters (the plants drawn, the scenario, the loop's structure, the reference preview
+    that sets the batch's reference table)."""
     import json
 
     from smric_cli.sim.batch import record_kinds
 
     sc, sn = run.scenario, run.sensor
-    return (run.plant.name, run.law.name, type(run.law.record), record_kinds(run.law.record), sn.kind, sn.signature,
+    return (run.plant.name, run.law.name, type(run.law.record), record_kinds(run.law.record), run.law.preview,
+            sn.kind, sn.signature,
             sn.noise, sn.seed, sc.duration, sc.period, sc.substeps, sc.step, repr(tuple(sc.disturbances)),
             repr(tuple(sc.references)), np.asarray(sc.x0, dtype=np.float64).tobytes(),
             json.dumps([cfg.get("plant"), cfg.get("monte_carlo")], sort_keys=True, default=str))
