@@ -227,7 +227,8 @@ def test_cli_claims_small(tmp_path) -> None:
 
 def test_the_hand_design_baseline_is_the_shipped_scenario_with_its_own_gains() -> None:
     """docs/ce150-hand-design.toml (the baseline row of docs/ce150-design.md §4) runs as it is and differs from
-    configs/ce150.toml only in the I-SMRIC gains, the differentiators' tau_d and the description."""
+    configs/ce150.toml only in the I-SMRIC gains, the differentiators' tau_d, the description and the preview its
+    search space holds (none: the tuning runs that started from it had no preview)."""
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
@@ -236,6 +237,8 @@ def test_the_hand_design_baseline_is_the_shipped_scenario_with_its_own_gains() -
     build_run(hand, "docs/ce150-hand-design.toml")
     assert hand["controllers"]["smric"]["gains"]["lam_theta"] == 3.0  # the hand gains of §3
     assert hand["sensor"]["tau_d"] == 0.0197
+    assert hand["tune"]["space"].pop("preview") == {"fixed": 0.0}
+    assert shipped["tune"]["space"].pop("preview") == {"fixed": 0.1}
     differs = {k for k in set(hand) | set(shipped) if hand.get(k) != shipped.get(k)}
     assert differs == {"controllers", "sensor", "description"}, differs
     assert {k for k in hand["controllers"] if hand["controllers"][k] != shipped["controllers"][k]} == {"smric"}
