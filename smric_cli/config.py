@@ -299,14 +299,14 @@ def build_run(cfg: dict[str, Any], origin: str, controller: str | None = None) -
     refs = [parse_signal(ref_cfg.get(n, 0.0), f"{origin}:reference.{n}", n) for n in plant.outputs]
     if plant.output_limits:  # every reference inside the plant's safe range, checked before anything runs
         ticks = np.arange(int(round(duration / period)) + 1) * period
-        for name, sig, (lo, hi) in zip(plant.outputs, refs, plant.output_limits):
+        for output, sig, (lo, hi) in zip(plant.outputs, refs, plant.output_limits):  # not `name`: the law's
             values = sig(ticks)
             bad = np.flatnonzero((values < lo) | (values > hi) | ~np.isfinite(values))
             if bad.size:
                 k = int(bad[0])
                 raise ConfigError(f"the reference is {values[k]:.6g} at t = {ticks[k]:.6g} s, outside the safe range "
-                                  f"[{lo:.6g}, {hi:.6g}] of {plant.name}'s {name} (its stops with a margin)",
-                                  f"{origin}:reference.{name}")
+                                  f"[{lo:.6g}, {hi:.6g}] of {plant.name}'s {output} (its stops with a margin)",
+                                  f"{origin}:reference.{output}")
     report = {k: number(v, f"{origin}:report.{k}") for k, v in cfg.get("report", {}).items()}
     scenario = Scenario(duration=duration, period=period, substeps=substeps, disturbances=dist,
                         references=refs, x0=x0a, params=params)

@@ -52,6 +52,18 @@ def test_from_a_log_reruns_the_scenario_bit_for_bit(tmp_path: Path) -> None:
                        "--set", "sensor={kind = 'encoders', counts_per_rev = 65536, noise = 1e-4}")
 
 
+def test_a_ce150_log_reruns_bit_for_bit_and_stores_its_controller(tmp_path: Path) -> None:
+    """The CE 150 (a plant with output limits, whose check loops over the outputs) under the shipped law with
+    its reference preview: the stored config names the law, not the last output checked, and re-runs."""
+    import json
+
+    log = rerun_from_its_log(tmp_path, "smric.parquet", "--config", "ce150", "--duration", "3", "--monte-carlo", "0")
+    meta = json.loads(pq.read_table(log).schema.metadata[b"smric"])
+    assert meta["config"]["controller"]["name"] == "smric"
+    assert list(meta["config"]["controllers"]) == ["smric"]
+    assert meta["config"]["controllers"]["smric"]["gains"]["preview"] == 0.1
+
+
 def test_from_a_monte_carlo_summary_reruns_it_bit_for_bit(tmp_path: Path) -> None:
     log = rerun_from_its_log(tmp_path, "ric-ismc-mc.parquet", "--monte-carlo", "8", "--uncertainty", "0.2",
                              "--seed", "5", "--duration", "1")
