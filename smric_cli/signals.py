@@ -306,15 +306,27 @@ def _only(spec: dict[str, Any], allowed: set[str], where: str) -> None:
         raise ConfigError(f"unknown key(s) {', '.join(extra)}; allowed: {', '.join(sorted(allowed))}", where)
 
 
-def reference_table(signals: Sequence[Signal], times: np.ndarray, preview: float | None = None) -> np.ndarray:
+def reference_table(signals: Sequence[Signal], times: np.ndarray, preview: float | None = None, *,
+                    period: float | None = None) -> np.ndarray:
     """The reference rows a law reads at ``times``: ``(r, r', r'')`` of every output, then, for a law
     with a ``preview`` [s] (:attr:`~smric_cli.controllers.base.ControlLaw.preview`), the same at
     ``times + preview`` (a reference is a programme: the simulation and the rig know it ahead).
+
+    With ``period``, ``times`` are the ticks ``k period`` of a sampled loop: the preview is then a whole
+    number of periods, ``s = round(preview / period)``, and row ``k``'s second block is row ``k + s`` of
+    one evaluation over ``n + s`` ticks (the signals are evaluated once, not twice).
     """
-    now = table(signals, times, orders=3)
     if preview is None:
-        return np.ascontiguousarray(now)
-    return np.ascontiguousarray(np.hstack([now, table(signals, times + preview, orders=3)]))
+        return np.ascontiguousarray(table(signals, times, orders=3))
+    if period is None:
+        return np.ascontiguousarray(np.hstack([table(signals, times, orders=3),
+                                               table(signals, times + preview, orders=3)]))
+    n, s = times.size, int(round(preview / period))
+    full = table(signals, np.arange(n + s) * period, orders=3)
+    out = np.empty((n, 2 * full.shape[1]))
+    out[:, :full.shape[1]] = full[:n]
+    out[:, full.shape[1]:] = full[s:s + n]
+    return out
 
 
 def table(signals: Sequence[Signal], times: np.ndarray, orders: int = 1) -> np.ndarray:

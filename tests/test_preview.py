@@ -39,13 +39,24 @@ def test_reference_table_second_block_is_the_reference_ahead() -> None:
     np.testing.assert_array_equal(reference_table(SIGS, t, 0.0)[:, 6:], now)  # a zero preview: the same values
 
 
+def test_on_a_tick_grid_the_preview_is_whole_periods_of_one_evaluation() -> None:
+    dt, n = 1e-3, 20001
+    ticks = np.arange(n) * dt
+    tab = reference_table(SIGS, ticks, 0.1, period=dt)
+    np.testing.assert_array_equal(tab[:, :6], table(SIGS, ticks, orders=3))
+    np.testing.assert_array_equal(tab[:, 6:], table(SIGS, np.arange(100, n + 100) * dt, orders=3))
+    np.testing.assert_allclose(tab[:, 6:], table(SIGS, ticks + 0.1, orders=3), rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(reference_table(SIGS, ticks, 0.1004, period=dt), tab)  # rounded to 100 ticks
+    np.testing.assert_array_equal(reference_table(SIGS, ticks, 0.0, period=dt)[:, 6:], tab[:, :6])
+
+
 def test_sampled_tables_carry_the_law_s_preview() -> None:
     cfg, _ = st.study_config("ce150", ["sim.duration=20.0", "controllers.smric.gains.preview=0.1"])
     run = build_run(cfg, "test")
     assert run.law.preview == 0.1 and run.law.ref_width(2) == 12
     _, rtab, n, _ = sampled_tables(run.scenario, run.law.preview)
     k = 100  # 0.1 s at 1 kHz: row i + k of the first block is row i of the second
-    np.testing.assert_allclose(rtab[: n - k, 6:], rtab[k:, :6], rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(rtab[: n - k, 6:], rtab[k:, :6])
     assert not np.allclose(rtab[:, 6:], rtab[:, :6])  # the transitions are inside 20 s
 
 

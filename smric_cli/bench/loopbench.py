@@ -162,7 +162,7 @@ def update_only(ticks: int) -> dict[str, Any]:
     warm_up(ctl, len(sensor.raw_names), law.ref_width(len(plant.outputs)))
     cfg = safety_config({}, inputs=plant.inputs, u_min=plant.u_min, u_max=plant.u_max, outputs=plant.outputs,
                         measurements=sensor.measurements, params=plant.params)
-    refs = reference_table(sc.references, np.arange(ticks) * sc.period, law.preview)
+    refs = reference_table(sc.references, np.arange(ticks) * sc.period, law.preview, period=sc.period)
     schema = log_schema(plant, law, states=False, disturbances=False, raw=tr.raw_names,
                         counters=tuple(tr.counters), seq=True)
     sch = Scheduler(sc.period, n_ticks=ticks, clock=MonotonicClock(), policy=OverrunPolicy(0, 0), speed=math.inf)

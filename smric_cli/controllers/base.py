@@ -87,8 +87,8 @@ class ControlLaw:
         What ``dhat*`` estimates, for plots and reports.
     preview
         ``None``: ``ref`` is ``(r, r', r'')`` per output at the tick.  A number ``P >= 0`` [s]: after
-        those, the same at ``t + P`` (:func:`smric_cli.signals.reference_table`), so that a
-        feed-forward can start a move before it is due.
+        those, the same at ``t + P`` (in whole periods on a sampled loop;
+        :func:`smric_cli.signals.reference_table`), so that a feed-forward can start a move before it is due.
     core
         The scalar cores.
     """

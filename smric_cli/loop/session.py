@@ -311,7 +311,7 @@ def prepare(run: Run, sections: Mapping[str, Any], transport_name: str, *, out: 
                             params=plant.params, where=f"{origin}:safety")
         safety = Safety(cfg, sensor.measurements, period)
         # the simulation's reference table (same times, so lockstep runs match it bit for bit)
-        refs = reference_table(sc.references, np.arange(n_ticks) * ls.period, law.preview)
+        refs = reference_table(sc.references, np.arange(n_ticks) * ls.period, law.preview, period=ls.period)
         known_truth = cls.simulated
         log_plant = dataclasses.replace(plant, measurements=tuple(sensor.measurements))
         log_law = dataclasses.replace(law, states=tuple(ctl.states))

@@ -157,7 +157,7 @@ def sampled_tables(scenario: Scenario, preview: float | None = None) -> tuple[np
                      f"{scenario.duration:g} s at a period of {scenario.period:g} s and {scenario.substeps} substeps")
     h = scenario.period / scenario.substeps
     wtab = np.ascontiguousarray(table(scenario.disturbances, _stage_times(n_steps, h)))
-    rtab = reference_table(scenario.references, np.arange(n_rows) * scenario.period, preview)
+    rtab = reference_table(scenario.references, np.arange(n_rows) * scenario.period, preview, period=scenario.period)
     return wtab, rtab, n_rows, h
 
 
