@@ -25,7 +25,7 @@ def study() -> None:
 
 @study.group()
 def ce150() -> None:
-    """The CE 150 helicopter study: bar, wind, printed, compare, q (tuning: ``smric tune``)."""
+    """The CE 150 helicopter study: bar, limit, wind, printed, compare, claims, q (tuning: ``smric tune``)."""
 
 
 _OUT = click.option("--out", type=click.Path(file_okay=False), default=None, callback=out_dir,
@@ -109,6 +109,53 @@ def bar_cmd(configs: tuple[str, ...], seeds: str, per_plant: Path | None, worker
             path = per_plant if i == 0 else per_plant.with_name(f"{per_plant.stem}-{i + 1}{per_plant.suffix}")
             write_rows(r.rows(), path)
             click.echo(f"wrote {path} ({configs[i]}: {len(r.seeds)} plants)", err=True)
+
+
+@ce150.command("limit")
+@click.option("--config", default="ce150", show_default=True, help="Config (path or shipped name): its reference, "
+              "ballast, plants and bar.")
+@_SEEDS
+@click.option("--preview", type=float, default=0.0, show_default=True, metavar="P",
+              help="Seconds the command may start before each transition (0: not before it starts).")
+@click.option("--step", type=float, default=0.002, show_default=True, metavar="H",
+              help="Command step [s]: one value of u2 per step.")
+@click.option("--window", type=float, default=4.0, show_default=True, metavar="T",
+              help="Seconds after each transition's start over which its error is counted.")
+@click.option("--per-plant", "per_plant", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write one row per plant (seed, parameters, E per transition, the bound, whether it fails) to "
+                   "this CSV or Parquet file (by suffix).")
+@executor_options
+@_SET
+@_OUT
+def limit_cmd(config: str, seeds: str, preview: float, step: float, window: float, per_plant: Path | None,
+              workers: int | None, scheduler: str | None, sets: tuple[str, ...], out: Path | None) -> None:
+    """The least azimuth RMS error any law could reach on each plant (|u2| <= 1, the plant known exactly).
+
+    Per plant, each judged transition of the azimuth reference is optimised over all tail commands
+    from rest (L-BFGS-B, exact gradient, two starts: an upper estimate of the least); the table counts
+    the plants whose bound reaches the bar's azimuth limit, which no law passes.  See
+    smric_cli/studies/ce150_limit.py for the model and what it leaves out.
+
+    Example: smric study ce150 limit --config ce150 --seeds 20000:20128 --workers 2 --preview 0.15
+    """
+    from smric_cli.executor import make_executor
+    from smric_cli.studies import ce150 as st
+    from smric_cli.studies import ce150_limit as lm
+    from smric_cli.studies.criterion import write_rows
+
+    plants = _seeds(seeds)
+    if per_plant is not None and per_plant.suffix not in (".csv", ".parquet"):
+        raise ConfigError(f"must end in .csv or .parquet, got {per_plant.name!r}", "--per-plant")
+    cfg = st.study_config(config, sets)[0]
+    lm.transitions(cfg, preview, window, step)  # bad input refused before any worker starts
+    with make_executor(workers, scheduler) as ex, \
+            click.progressbar(length=len(plants), label=f"limit, {len(plants)} plants", file=sys.stderr,
+                              show_eta=True) as pbar:
+        res = lm.limit(cfg, plants, preview=preview, step=step, window=window, executor=ex, progress=pbar.update)
+    _emit(out, "limit", lm.limit_markdown(res), {**res.summary(), "rows": res.rows()})
+    if per_plant is not None:
+        write_rows(res.rows(), per_plant)
+        click.echo(f"wrote {per_plant} ({len(res.seeds)} plants)", err=True)
 
 
 @ce150.command("wind")
