@@ -49,7 +49,7 @@ Numerics
     discrete cost (an adjoint sweep, checked against central differences in the tests) from two starts,
     the hover command and a clipped bang-bang start (full towards the target for 0.4 of the rise, full
     back until 0.87 of it, then hover), the better of the two then polished by a restart on the cost
-    scaled to 1 (:func:`transition_bound`).  The optimiser is local, so each ``E`` is the best of what it
+    scaled to 1, repeated while it gains (:func:`transition_bound`).  The optimiser is local, so each ``E`` is the best of what it
     found: an **upper estimate** of the true minimum, never above the cost of the two starts themselves.
     The bound is therefore a lower bound of any law's error only as far as the optimiser found the
     minimum; two starts agree to well within a per cent on the plants tried.
@@ -61,9 +61,10 @@ numba it runs as Python (slowly).
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -82,8 +83,11 @@ STARTS = ("hover", "bang")
 LBFGSB = {"maxiter": 20000, "maxfun": 40000, "ftol": 1e-15, "gtol": 1e-12}
 #: The polishing run's options, on the cost divided by the best start's (:func:`transition_bound`).
 POLISH = {"maxiter": 20000, "maxfun": 40000, "ftol": 1e-12, "gtol": 1e-9}
+#: At most this many polishing runs, each from the last, while each lowers the cost by at least POLISH_GAIN.
+POLISH_ROUNDS = 3
+POLISH_GAIN = 0.01
 
-__all__ = ["BANG", "LBFGSB", "POLISH", "STARTS", "STEP", "WINDOW", "LimitResult", "PlantBound", "Problem", "Transition",
+__all__ = ["BANG", "LBFGSB", "POLISH", "POLISH_GAIN", "POLISH_ROUNDS", "STARTS", "STEP", "WINDOW", "LimitResult", "PlantBound", "Problem", "Transition",
            "TransitionBound", "cost_grad", "limit", "limit_markdown", "plant_bound", "problem", "transition_bound",
            "transitions"]
 
@@ -131,31 +135,31 @@ def cost_grad(u: np.ndarray, r: np.ndarray, q: np.ndarray, h: float, a2: float, 
     c = h / T2
     M = np.empty(n + 1)
     W = np.empty(n + 1)
-    P = np.empty(n + 1)
+    D = np.empty(n + 1)  # the error psi - r, stepped itself (not psi): its rounding is of its own size
     V = np.empty(n + 1)
     M[0] = m0
     W[0] = w0
-    P[0] = ps0
+    D[0] = ps0 - r[0]
     V[0] = 0.0
-    J = q[0] * (P[0] - r[0]) ** 2
+    J = q[0] * D[0] ** 2
     for k in range(n):
         w = W[k]
         v = V[k]
         tau = a2 * w * abs(w) + b2 * w
         fr = B * v + C * max(-1.0, min(1.0, v / vc))
         V[k + 1] = v + h * (tau - fr - tau_r) / aps
-        P[k + 1] = P[k] + h * V[k + 1]
+        D[k + 1] = D[k] + (h * V[k + 1] - (r[k + 1] - r[k]))
         W[k + 1] = u[k] + (w - u[k]) * e + (M[k] - u[k]) * c * e
         M[k + 1] = u[k] + (M[k] - u[k]) * e
-        J += q[k + 1] * (P[k + 1] - r[k + 1]) ** 2
+        J += q[k + 1] * D[k + 1] ** 2
     g = np.zeros(n)
     gm = 0.0
     gw = 0.0
     gp = 0.0
     gv = 0.0
     for k in range(n - 1, -1, -1):
-        # (gp, gv, gw, gm) = dJ/d(state k+1); P[k+1] = P[k] + h V[k+1] and the cost at k+1
-        gp += 2.0 * q[k + 1] * (P[k + 1] - r[k + 1])
+        # (gp, gv, gw, gm) = dJ/d(state k+1); D[k+1] = D[k] + h V[k+1] - (r[k+1] - r[k]) and the cost at k+1
+        gp += 2.0 * q[k + 1] * D[k + 1]
         gv += h * gp
         # V[k+1] = V[k] + h (tau(W[k]) - fr(V[k]) - tau_r) / aps
         gtau = gv * h / aps
@@ -366,20 +370,61 @@ class TransitionBound:
     command: np.ndarray = field(repr=False, compare=False)
 
 
+_BLAS: list[tuple[Any, Any]] | None = None
+
+
+def _blas_threads() -> list[tuple[Any, Any]]:
+    """The ``(get, set)`` thread-count functions of the OpenBLAS libraries loaded (numpy's, scipy's); none
+    off Linux or when the names are not found (then nothing changes)."""
+    global _BLAS
+    if _BLAS is None:
+        import ctypes
+
+        found: list[tuple[Any, Any]] = []
+        try:
+            with open("/proc/self/maps", encoding="utf-8") as f:
+                libs = sorted({ln.split()[-1] for ln in f if "openblas" in ln.lower() and ln.split()[-1].startswith("/")})
+        except OSError:
+            libs = []
+        for path in libs:
+            try:
+                lib = ctypes.CDLL(path)
+            except OSError:
+                continue
+            for prefix, suffix in (("scipy_openblas", "64_"), ("scipy_openblas", ""), ("openblas", "64_"),
+                                   ("openblas", "")):
+                get = getattr(lib, f"{prefix}_get_num_threads{suffix}", None)
+                put = getattr(lib, f"{prefix}_set_num_threads{suffix}", None)
+                if get is not None and put is not None:
+                    found.append((get, put))
+                    break
+        _BLAS = found
+    return _BLAS
+
+
+@contextlib.contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """OpenBLAS on one thread inside the block (as the ``smric`` program runs it): L-BFGS-B's small vector
+    operations on 2 threads took ten times as long, the helper thread spinning on the other core."""
+    libs = _blas_threads()
+    before = [get() for get, _ in libs]
+    for _, put in libs:
+        put(1)
+    try:
+        yield
+    finally:
+        for (_, put), n in zip(libs, before):
+            put(n)
+
+
 def _scaled(u: np.ndarray, scale: float, *args: Any) -> tuple[float, np.ndarray]:
     J, g = cost_grad(u, *args)
     return J * scale, g * scale
 
 
-def transition_bound(pb: Problem, starts: Sequence[str] = STARTS, polish: bool = True) -> TransitionBound:
-    """Minimise :func:`cost_grad` over the commands in ``[-1, 1]`` from each of ``starts`` (L-BFGS-B).
-
-    ``polish``: restart from the best with the cost divided by its value (:data:`POLISH`); scipy's
-    tolerances are relative to ``max(|f|, 1)``, so on a plant whose least cost is far below 1 the first
-    runs stop early, and a fresh start on the scaled cost (a new curvature memory too) goes on.
-    """
-    from scipy.optimize import minimize
-
+def _minimised(pb: Problem, starts: Sequence[str], polish: bool,
+               minimize: Callable[..., Any]) -> tuple[tuple[float, np.ndarray], list[float], list[float], list[int]]:
+    """:func:`transition_bound`'s runs: the best ``(E, command)``, per start its result and its own cost, the iterations."""
     a = pb.args[-1]
     b = float(pb.r[-1])
     direction = 1.0 if b > a else -1.0
@@ -397,14 +442,36 @@ def transition_bound(pb: Problem, starts: Sequence[str] = STARTS, polish: bool =
         if best is None or f < best[0]:
             best = (f, x)
     assert best is not None
-    if polish and best[0] > 0:
+    for _ in range(POLISH_ROUNDS if polish else 0):
+        if best[0] <= 0:
+            break
         sol = minimize(_scaled, best[1], args=(1.0 / best[0], *pb.args), jac=True, method="L-BFGS-B", bounds=bounds,
                        options=dict(POLISH))
         x = np.clip(sol.x, -1.0, 1.0)
         f = pb.cost(x)
         its.append(int(sol.nit))
+        gain = 1.0 - f / best[0]
         if f < best[0]:
             best = (f, x)
+        if gain < POLISH_GAIN:
+            break
+    return best, es, ef, its
+
+
+def transition_bound(pb: Problem, starts: Sequence[str] = STARTS, polish: bool = True) -> TransitionBound:
+    """Minimise :func:`cost_grad` over the commands in ``[-1, 1]`` from each of ``starts`` (L-BFGS-B).
+
+    ``polish``: restart from the best with the cost divided by its value (:data:`POLISH`), up to
+    :data:`POLISH_ROUNDS` times while each round lowers it by :data:`POLISH_GAIN` or more; scipy's
+    tolerances are relative to ``max(|f|, 1)``, so on a plant whose least cost is far below 1 the first
+    runs stop early, and a fresh start on the scaled cost (a new curvature memory too) goes on.  The
+    problem is badly conditioned (four integrations from ``u`` to ``psi``): near a least cost of zero
+    (a preview of 0.5 s) the runs crawl, and the estimate stays at ~1e-8 rad^2 s per transition.
+    """
+    from scipy.optimize import minimize
+
+    with one_blas_thread():
+        best, es, ef, its = _minimised(pb, starts, polish, minimize)
     return TransitionBound(E=best[0], E_starts=tuple(es), E_feasible=tuple(ef), iterations=tuple(its),
                            command=best[1])
 
