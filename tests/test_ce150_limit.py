@@ -60,6 +60,12 @@ def test_transitions_follow_the_config() -> None:
     cfg["reference"]["psi"] = 0.3
     with pytest.raises(ConfigError, match="reference.psi"):
         lm.transitions(cfg)
+    short = copy.deepcopy(CFG)
+    short["sim"]["duration"] = 5.0
+    with pytest.raises(ConfigError, match="sim.duration"):
+        lm.transitions(short)
+    short["sim"]["duration"] = 40.0
+    assert [t.start for t in lm.transitions(short)[0]] == [16.0, 31.0]
 
 
 def test_ballast_is_reversed_on_odd_seeds() -> None:

@@ -44,15 +44,19 @@ What is left out, and which way it errs
     only approximately one over all laws.  The azimuth torque disturbance ``w_psi`` (zero in the shipped
     config) and the azimuth stops are left out.
 Numerics
-    The command is one value per step ``h`` (default 2 ms; halving it changes ``E`` by far less than
-    1 %, tested), bounded by ``[-1, 1]``; ``E`` is minimised by L-BFGS-B with the exact gradient of the
-    discrete cost (an adjoint sweep, checked against central differences in the tests) from two starts,
-    the hover command and a clipped bang-bang start (full towards the target for 0.4 of the rise, full
-    back until 0.87 of it, then hover), the better of the two then polished by a restart on the cost
-    scaled to 1, repeated while it gains (:func:`transition_bound`).  The optimiser is local, so each ``E`` is the best of what it
-    found: an **upper estimate** of the true minimum, never above the cost of the two starts themselves.
-    The bound is therefore a lower bound of any law's error only as far as the optimiser found the
-    minimum; two starts agree to well within a per cent on the plants tried.
+    The command is one value per step ``h`` (default 2 ms; halving it changes ``E`` by less than 1 %,
+    0.5 % on the nominal plant, tested), bounded by ``[-1, 1]``; ``E`` is minimised by L-BFGS-B with the
+    exact gradient of the discrete cost (an adjoint sweep, checked against central differences in the
+    tests) from two starts, the hover command and a clipped bang-bang start (full towards the target for
+    0.4 of the rise, full back until 0.87 of it, then hover), the better of the two then polished by a
+    restart on the cost scaled to 1, repeated while it gains (:func:`transition_bound`).  The optimiser
+    is local, so each ``E`` is the best of what it found: an **upper estimate** of the true minimum,
+    never above the cost of the two starts themselves, and the bound is a lower bound of any law's error
+    only as far as the optimiser found the minimum.  Where the bound is near the bar's limit the runs
+    from the two starts agree to about 0.1 %; far below it (bounds of a few hundredths of a degree, or a
+    preview of 0.5 s, where the least cost is near zero) the problem's poor conditioning (four
+    integrations from ``u`` to ``psi``) leaves the estimate a few per cent (and, near zero, ~1e-8 rad^2 s
+    per transition) above what longer runs find.
 
 The kernel is a plain ``numba.njit(cache=True)`` function of this module (it is not a plant or law core,
 so the generated loops of :mod:`smric_cli.loopgen` have no use for it); with ``SMRIC_NO_JIT=1`` or without
@@ -87,12 +91,13 @@ POLISH = {"maxiter": 20000, "maxfun": 40000, "ftol": 1e-12, "gtol": 1e-9}
 POLISH_ROUNDS = 3
 POLISH_GAIN = 0.01
 
-__all__ = ["BANG", "LBFGSB", "POLISH", "POLISH_GAIN", "POLISH_ROUNDS", "STARTS", "STEP", "WINDOW", "LimitResult", "PlantBound", "Problem", "Transition",
-           "TransitionBound", "cost_grad", "limit", "limit_markdown", "plant_bound", "problem", "transition_bound",
-           "transitions"]
+__all__ = ["BANG", "LBFGSB", "POLISH", "POLISH_GAIN", "POLISH_ROUNDS", "STARTS", "STEP", "WINDOW", "LimitResult",
+           "PlantBound", "Problem", "Transition", "TransitionBound", "cost_grad", "limit", "limit_markdown",
+           "one_blas_thread", "plant_bound", "problem", "transition_bound", "transitions"]
 
 
 def _jit(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``numba.njit(cache=True)`` (numpy's error model), or ``fn`` itself without numba (``SMRIC_NO_JIT=1``)."""
     if not HAVE_NUMBA:
         return fn
     import numba
@@ -252,6 +257,8 @@ def transitions(cfg: Mapping[str, Any], preview: float = 0.0, window: float = WI
         raise ConfigError(f"the limit study is of the CE 150's azimuth, got plant {plant.name!r}", "plant.name")
     crit = bar_criterion(cfg)
     sc = run.scenario
+    if sc.duration <= crit.onset:
+        raise ConfigError(f"the run ({sc.duration} s) must outlast the bar's onset ({crit.onset} s)", "sim.duration")
     ref = sc.references[plant.outputs.index("psi")]
     if not isinstance(ref, SmoothSquare) or not math.isfinite(ref.period):
         raise ConfigError(f"the limit study needs a smooth_square azimuth reference, got {ref!r}", "reference.psi")
@@ -383,7 +390,8 @@ def _blas_threads() -> list[tuple[Any, Any]]:
         found: list[tuple[Any, Any]] = []
         try:
             with open("/proc/self/maps", encoding="utf-8") as f:
-                libs = sorted({ln.split()[-1] for ln in f if "openblas" in ln.lower() and ln.split()[-1].startswith("/")})
+                libs = sorted({ln.split()[-1] for ln in f
+                               if "openblas" in ln.lower() and ln.split()[-1].startswith("/")})
         except OSError:
             libs = []
         for path in libs:
@@ -424,7 +432,8 @@ def _scaled(u: np.ndarray, scale: float, *args: Any) -> tuple[float, np.ndarray]
 
 def _minimised(pb: Problem, starts: Sequence[str], polish: bool,
                minimize: Callable[..., Any]) -> tuple[tuple[float, np.ndarray], list[float], list[float], list[int]]:
-    """:func:`transition_bound`'s runs: the best ``(E, command)``, per start its result and its own cost, the iterations."""
+    """:func:`transition_bound`'s runs: the best ``(E, command)``; per start its result and its own cost; the
+    iterations."""
     a = pb.args[-1]
     b = float(pb.r[-1])
     direction = 1.0 if b > a else -1.0
@@ -464,9 +473,7 @@ def transition_bound(pb: Problem, starts: Sequence[str] = STARTS, polish: bool =
     ``polish``: restart from the best with the cost divided by its value (:data:`POLISH`), up to
     :data:`POLISH_ROUNDS` times while each round lowers it by :data:`POLISH_GAIN` or more; scipy's
     tolerances are relative to ``max(|f|, 1)``, so on a plant whose least cost is far below 1 the first
-    runs stop early, and a fresh start on the scaled cost (a new curvature memory too) goes on.  The
-    problem is badly conditioned (four integrations from ``u`` to ``psi``): near a least cost of zero
-    (a preview of 0.5 s) the runs crawl, and the estimate stays at ~1e-8 rad^2 s per transition.
+    runs stop early, and a fresh start on the scaled cost (a new curvature memory too) goes on.
     """
     from scipy.optimize import minimize
 
