@@ -58,9 +58,11 @@ Numerics
     integrations from ``u`` to ``psi``) leaves the estimate a few per cent (and, near zero, ~1e-8 rad^2 s
     per transition) above what longer runs find.
 
-The kernel is a plain ``numba.njit(cache=True)`` function of this module (it is not a plant or law core,
-so the generated loops of :mod:`smric_cli.loopgen` have no use for it); with ``SMRIC_NO_JIT=1`` or without
-numba it runs as Python (slowly).
+The kernel is compiled by :func:`smric_cli.kernels.jit.inline` (numba, numpy's error model, no disk
+cache: the project's one compile cache is the generated loops'; a process compiles it in about a second,
+small beside a study of minutes); it is not a plant or law core, so the generated loops of
+:mod:`smric_cli.loopgen` have no use for it.  With ``SMRIC_NO_JIT=1`` or without numba it runs as Python
+(slowly).
 """
 
 from __future__ import annotations
@@ -73,7 +75,7 @@ from typing import Any, Callable, Iterator, Mapping, Sequence
 import numpy as np
 
 from smric_cli.errors import ConfigError
-from smric_cli.kernels.jit import HAVE_NUMBA, as_python
+from smric_cli.kernels.jit import as_python, inline
 
 #: Default command step [s].
 STEP = 0.002
@@ -96,16 +98,7 @@ __all__ = ["BANG", "LBFGSB", "POLISH", "POLISH_GAIN", "POLISH_ROUNDS", "STARTS",
            "one_blas_thread", "plant_bound", "problem", "transition_bound", "transitions"]
 
 
-def _jit(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """``numba.njit(cache=True)`` (numpy's error model), or ``fn`` itself without numba (``SMRIC_NO_JIT=1``)."""
-    if not HAVE_NUMBA:
-        return fn
-    import numba
-
-    return numba.njit(cache=True, error_model="numpy")(fn)  # type: ignore[no-any-return]
-
-
-@_jit
+@inline
 def cost_grad(u: np.ndarray, r: np.ndarray, q: np.ndarray, h: float, a2: float, b2: float, B: float, C: float,
               vc: float, T2: float, tau_r: float, aps: float, m0: float, w0: float,
               ps0: float) -> tuple[float, np.ndarray]:
@@ -602,7 +595,7 @@ def limit(cfg: Mapping[str, Any], seeds: Sequence[int], preview: float = 0.0, st
 
 
 def _warm() -> None:
-    """Compile (or load) the kernel here first, so that workers load it from numba's cache, not race to write it."""
+    """Compile the kernel in this process before its first plant (its compile is not counted as a plant's work)."""
     z = np.zeros(2)
     cost_grad(np.zeros(1), z, z, 0.01, 0.03, 0.03, 0.01, 0.0, 0.01, 0.25, 0.0, 0.004, 0.0, 0.0, 0.0)
 
