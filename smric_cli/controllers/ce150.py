@@ -56,7 +56,7 @@ Tail-motor gains that depart from print (all inactive without ``lag_compensation
   due and its lag, slowed to ``T_cf``, delivers the torque on time (about ``preview = 2 T_cf``);
   the feedback's share still subtracts the increment of the reference now.  A rig knows its
   reference programme ahead; no measurement enters this path.  Without a preview no command can
-  follow the 1.5 s azimuth moves on the slowest tails (``docs/ce150-design.md`` §5);
+  follow the 1.5 s azimuth moves on the slowest tails (``docs/ce150-design.md`` §4, ``smric study ce150 limit``);
 * ``T2_design``: the tail time constant the observer and both inverses are designed on (nominal);
 * ``tail_order``: 2 inverts both lags of the feedback path, 1 the first only
   (``u = m + (T/T_c)(w_des - m)``; tried, loses azimuth tracking).
