@@ -33,6 +33,19 @@ _OUT = click.option("--out", type=click.Path(file_okay=False), default=None, cal
 _SET = click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a config key (TOML value).")
 
 
+def _table_file(ctx: click.Context, param: click.Parameter, value: Path | None) -> Path | None:
+    if value is not None and value.suffix not in (".csv", ".parquet"):
+        raise ConfigError(f"must end in .csv or .parquet, got {value.name!r}", "--per-plant")
+    return value
+
+
+def _per_plant(what: str) -> Any:
+    """The ``--per-plant FILE`` option: one row per plant (``what``), CSV or Parquet by the suffix, checked first."""
+    return click.option("--per-plant", "per_plant", type=click.Path(dir_okay=False, path_type=Path), default=None,
+                        callback=_table_file,
+                        help=f"Write one row per plant ({what}) to this CSV or Parquet file (by suffix).")
+
+
 def _seeds(text: str) -> tuple[int, ...]:
     from smric_cli.studies.ce150 import parse_seeds
 
@@ -84,9 +97,8 @@ _SEEDS = click.option("--seeds", default="100", show_default=True, metavar="N|A:
 @click.option("--config", "configs", multiple=True, default=("ce150",), show_default=True,
               help="Config(s) to put through the bar (path or shipped name); repeatable.")
 @_SEEDS
-@click.option("--per-plant", "per_plant", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Write one row per plant (seed, parameters, each criterion's value, margin, verdict) to "
-                   "this CSV or Parquet file (by suffix); one file per config, suffixed -2, -3, ... after the first.")
+@_per_plant("seed, parameters, each criterion's value, margin, verdict; one file per config, suffixed -2, -3, ... "
+            "after the first")
 @executor_options
 @_SET
 @_OUT
@@ -98,8 +110,6 @@ def bar_cmd(configs: tuple[str, ...], seeds: str, per_plant: Path | None, worker
     from smric_cli.studies.criterion import summary, write_rows
 
     plants = _seeds(seeds)
-    if per_plant is not None and per_plant.suffix not in (".csv", ".parquet"):
-        raise ConfigError(f"must end in .csv or .parquet, got {per_plant.name!r}", "--per-plant")
     cfgs = [st.study_config(c, sets)[0] for c in configs]
     results = _bar_runs([(c, plants) for c in cfgs], workers, scheduler, f"bar, {len(plants)} plants")
     _emit(out, "bar", rd.bar_markdown(results, list(configs)),
@@ -121,9 +131,7 @@ def bar_cmd(configs: tuple[str, ...], seeds: str, per_plant: Path | None, worker
               help="Command step [s]: one value of u2 per step.")
 @click.option("--window", type=float, default=4.0, show_default=True, metavar="T",
               help="Seconds after each transition's start over which its error is counted.")
-@click.option("--per-plant", "per_plant", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Write one row per plant (seed, parameters, E per transition, the bound, whether it fails) to "
-                   "this CSV or Parquet file (by suffix).")
+@_per_plant("seed, parameters, E per transition, the bound, whether it fails")
 @executor_options
 @_SET
 @_OUT
@@ -144,8 +152,6 @@ def limit_cmd(config: str, seeds: str, preview: float, step: float, window: floa
     from smric_cli.studies.criterion import write_rows
 
     plants = _seeds(seeds)
-    if per_plant is not None and per_plant.suffix not in (".csv", ".parquet"):
-        raise ConfigError(f"must end in .csv or .parquet, got {per_plant.name!r}", "--per-plant")
     cfg = st.study_config(config, sets)[0]
     lm.transitions(cfg, preview, window, step)  # bad input refused before any worker starts
     with make_executor(workers, scheduler) as ex, \
