@@ -370,52 +370,15 @@ class TransitionBound:
     command: np.ndarray = field(repr=False, compare=False)
 
 
-_BLAS: list[tuple[Any, Any]] | None = None
-
-
-def _blas_threads() -> list[tuple[Any, Any]]:
-    """The ``(get, set)`` thread-count functions of the OpenBLAS libraries loaded (numpy's, scipy's); none
-    off Linux or when the names are not found (then nothing changes)."""
-    global _BLAS
-    if _BLAS is None:
-        import ctypes
-
-        found: list[tuple[Any, Any]] = []
-        try:
-            with open("/proc/self/maps", encoding="utf-8") as f:
-                libs = sorted({ln.split()[-1] for ln in f
-                               if "openblas" in ln.lower() and ln.split()[-1].startswith("/")})
-        except OSError:
-            libs = []
-        for path in libs:
-            try:
-                lib = ctypes.CDLL(path)
-            except OSError:
-                continue
-            for prefix, suffix in (("scipy_openblas", "64_"), ("scipy_openblas", ""), ("openblas", "64_"),
-                                   ("openblas", "")):
-                get = getattr(lib, f"{prefix}_get_num_threads{suffix}", None)
-                put = getattr(lib, f"{prefix}_set_num_threads{suffix}", None)
-                if get is not None and put is not None:
-                    found.append((get, put))
-                    break
-        _BLAS = found
-    return _BLAS
-
-
 @contextlib.contextmanager
 def one_blas_thread() -> Iterator[None]:
-    """OpenBLAS on one thread inside the block (as the ``smric`` program runs it): L-BFGS-B's small vector
-    operations on 2 threads took ten times as long, the helper thread spinning on the other core."""
-    libs = _blas_threads()
-    before = [get() for get, _ in libs]
-    for _, put in libs:
-        put(1)
-    try:
+    """BLAS on one thread inside the block (as the ``smric`` program runs it; threadpoolctl finds every
+    BLAS that numpy and scipy loaded): L-BFGS-B's small vector operations on 2 threads took ten times as
+    long, the helper thread spinning on the other core."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
         yield
-    finally:
-        for (_, put), n in zip(libs, before):
-            put(n)
 
 
 def _scaled(u: np.ndarray, scale: float, *args: Any) -> tuple[float, np.ndarray]:
