@@ -310,6 +310,9 @@ def build_run(cfg: dict[str, Any], origin: str, controller: str | None = None) -
     report = {k: number(v, f"{origin}:report.{k}") for k, v in cfg.get("report", {}).items()}
     scenario = Scenario(duration=duration, period=period, substeps=substeps, disturbances=dist,
                         references=refs, x0=x0a, params=params)
+    if law.preview is not None and law.preview > duration:  # its table would hold more than the run
+        raise ConfigError(f"a reference preview of {law.preview:g} s is longer than the run ({duration:g} s, "
+                          "sim.duration); it must be at most that", f"{origin}:controllers.{name}.gains.preview")
     seed = whole(cfg.get("seed", 0), f"{origin}:seed")
     sensor_cfg = cfg.get("sensor")
     if isinstance(sensor_cfg, dict) and "seed" not in sensor_cfg:

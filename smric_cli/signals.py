@@ -306,26 +306,40 @@ def _only(spec: dict[str, Any], allowed: set[str], where: str) -> None:
         raise ConfigError(f"unknown key(s) {', '.join(extra)}; allowed: {', '.join(sorted(allowed))}", where)
 
 
-def reference_table(signals: Sequence[Signal], times: np.ndarray, preview: float | None = None, *,
-                    period: float | None = None) -> np.ndarray:
+def reference_table(signals: Sequence[Signal], times: np.ndarray, preview: float | None = None) -> np.ndarray:
     """The reference rows a law reads at ``times``: ``(r, r', r'')`` of every output, then, for a law
     with a ``preview`` [s] (:attr:`~smric_cli.controllers.base.ControlLaw.preview`), the same at
     ``times + preview`` (a reference is a programme: the simulation and the rig know it ahead).
-
-    With ``period``, ``times`` are the ticks ``k period`` of a sampled loop: the preview is then a whole
-    number of periods, ``s = round(preview / period)``, and row ``k``'s second block is row ``k + s`` of
-    one evaluation over ``n + s`` ticks (the signals are evaluated once, not twice).
+    For the ticks of a sampled loop use :func:`tick_references` (one evaluation, whole periods).
     """
     if preview is None:
         return np.ascontiguousarray(table(signals, times, orders=3))
-    if period is None:
-        return np.ascontiguousarray(np.hstack([table(signals, times, orders=3),
-                                               table(signals, times + preview, orders=3)]))
-    n, s = times.size, int(round(preview / period))
-    full = table(signals, np.arange(n + s) * period, orders=3)
-    out = np.empty((n, 2 * full.shape[1]))
-    out[:, :full.shape[1]] = full[:n]
-    out[:, full.shape[1]:] = full[s:s + n]
+    if not (math.isfinite(preview) and preview >= 0):
+        raise ValueError(f"a preview is a number of seconds >= 0, got {preview}")
+    return np.ascontiguousarray(np.hstack([table(signals, times, orders=3), table(signals, times + preview, orders=3)]))
+
+
+def preview_ticks(preview: float | None, period: float) -> int:
+    """A preview in whole periods, ``round(preview / period)`` (0 without one)."""
+    if preview is None:
+        return 0
+    if not (math.isfinite(preview) and preview >= 0):
+        raise ValueError(f"a preview is a number of seconds >= 0, got {preview}")
+    return int(round(preview / period))
+
+
+def tick_references(signals: Sequence[Signal], n_ticks: int, period: float, preview: float | None = None) -> np.ndarray:
+    """:func:`reference_table` at the ticks ``k period``, ``k < n_ticks``, of a sampled loop: with a preview,
+    row ``k``'s second block is row ``k + s`` of one evaluation over ``n_ticks + s`` ticks, ``s`` =
+    :func:`preview_ticks` (the signals are evaluated once, not twice)."""
+    if preview is None:
+        return np.ascontiguousarray(table(signals, np.arange(n_ticks) * period, orders=3))
+    s = preview_ticks(preview, period)
+    full = table(signals, np.arange(n_ticks + s) * period, orders=3)
+    w = full.shape[1]
+    out = np.empty((n_ticks, 2 * w))
+    out[:, :w] = full[:n_ticks]
+    out[:, w:] = full[s:s + n_ticks]
     return out
 
 

@@ -160,7 +160,8 @@ def test_the_limit_is_the_bars_and_the_rows_are_per_plant() -> None:
 
 
 @pytest.mark.parametrize("args, option", [(["--step", "0"], "--step"), (["--step", "-0.002"], "--step"),
-                                          (["--step", "nan"], "--step"), (["--window", "0"], "--window"),
+                                          (["--step", "nan"], "--step"), (["--step", "1e-12"], "--step"),
+                                          (["--window", "0"], "--window"),
                                           (["--window", "-1"], "--window"), (["--preview", "-0.1"], "--preview"),
                                           (["--preview", "14"], "--preview"), (["--per-plant", "x.txt"], "--per-plant"),
                                           (["--seeds", "3:1"], "--seeds")])

@@ -12,7 +12,7 @@ from hypothesis import given, settings, strategies as hs
 from smric_cli.config import build_run
 from smric_cli.controllers import ce150 as laws
 from smric_cli.errors import ConfigError
-from smric_cli.signals import SmoothSquare, reference_table, table
+from smric_cli.signals import SmoothSquare, reference_table, table, tick_references
 from smric_cli.sim.engine import sampled_tables
 from smric_cli.studies import ce150 as st
 from smric_cli.studies import ce150_steps as sx
@@ -42,12 +42,16 @@ def test_reference_table_second_block_is_the_reference_ahead() -> None:
 def test_on_a_tick_grid_the_preview_is_whole_periods_of_one_evaluation() -> None:
     dt, n = 1e-3, 20001
     ticks = np.arange(n) * dt
-    tab = reference_table(SIGS, ticks, 0.1, period=dt)
+    tab = tick_references(SIGS, n, dt, 0.1)
     np.testing.assert_array_equal(tab[:, :6], table(SIGS, ticks, orders=3))
     np.testing.assert_array_equal(tab[:, 6:], table(SIGS, np.arange(100, n + 100) * dt, orders=3))
     np.testing.assert_allclose(tab[:, 6:], table(SIGS, ticks + 0.1, orders=3), rtol=0, atol=1e-9)
-    np.testing.assert_array_equal(reference_table(SIGS, ticks, 0.1004, period=dt), tab)  # rounded to 100 ticks
-    np.testing.assert_array_equal(reference_table(SIGS, ticks, 0.0, period=dt)[:, 6:], tab[:, :6])
+    np.testing.assert_array_equal(tick_references(SIGS, n, dt, 0.1004), tab)  # rounded to 100 ticks
+    np.testing.assert_array_equal(tick_references(SIGS, n, dt, 0.0)[:, 6:], tab[:, :6])
+    np.testing.assert_array_equal(tick_references(SIGS, n, dt), tab[:, :6])
+    for bad in (-0.1, math.nan):
+        with pytest.raises(ValueError, match="preview"):
+            tick_references(SIGS, n, dt, bad)
 
 
 def test_sampled_tables_carry_the_law_s_preview() -> None:
@@ -96,13 +100,16 @@ def test_only_the_tail_feed_forward_reads_the_reference_ahead(th: float, psd: fl
     assert u_a[1] - d_a[7] == pytest.approx(u_n[1] - d_n[7], rel=1e-12, abs=1e-12)
 
 
-def test_a_negative_preview_is_refused_naming_the_key() -> None:
+def test_a_negative_preview_or_one_longer_than_the_run_is_refused_naming_the_key() -> None:
     with pytest.raises(ConfigError, match="controllers.smric.gains.preview"):
         _law(preview=-0.1)
+    cfg, _ = st.study_config("ce150", ["sim.duration=2.0", "controllers.smric.gains.preview=1e7"])
+    with pytest.raises(ConfigError, match="controllers.smric.gains.preview.*longer than the run"):
+        build_run(cfg, "test")
 
 
 def test_the_preview_follows_a_slow_tail_that_the_law_without_it_loses() -> None:
-    """docs/ce150-design.md §5: on a slow, weak tail (T2 + 30 %, b2 - 25 %) the 1.5 s azimuth moves need
+    """docs/ce150-design.md §4: on a slow, weak tail (T2 + 30 %, b2 - 25 %) the 1.5 s azimuth moves need
     the command to start early; the same gains with a 0.15 s preview track the azimuth far closer."""
     rms = {}
     for pv in (0.0, 0.15):

@@ -21,7 +21,7 @@ def _closed_loop(run, sensor, n_ticks: int):  # type: ignore[no-untyped-def]
     ctl = Controller(run.plant, run.law, sensor, sc.period, sc.substeps)
     plant = PlantStepper(run.plant, run.law, sc.params, sc.x0, sc.period, sc.substeps, sc.disturbances, sensor,
                          chunk=97)  # a chunk that does not divide the run: tables reloaded mid-way
-    _, rtab, _, _ = sampled_tables(sc)
+    _, rtab, _, _ = sampled_tables(sc, None)
     U, XC, M = [], [], []
     for k in range(n_ticks):
         raw = plant.raw()

@@ -149,7 +149,7 @@ def update_only(ticks: int) -> dict[str, Any]:
     from smric_cli.logs.schema import log_schema
     from smric_cli.sensors import build_sensor
     from smric_cli.sim.engine import simulate
-    from smric_cli.signals import reference_table
+    from smric_cli.signals import tick_references
 
     run, _ = _example_run(min(20.0, ticks * 1e-3), 1000.0)
     plant, law, sc = run.plant, run.law, run.scenario
@@ -162,7 +162,7 @@ def update_only(ticks: int) -> dict[str, Any]:
     warm_up(ctl, len(sensor.raw_names), law.ref_width(len(plant.outputs)))
     cfg = safety_config({}, inputs=plant.inputs, u_min=plant.u_min, u_max=plant.u_max, outputs=plant.outputs,
                         measurements=sensor.measurements, params=plant.params)
-    refs = reference_table(sc.references, np.arange(ticks) * sc.period, law.preview, period=sc.period)
+    refs = tick_references(sc.references, ticks, sc.period, law.preview)
     schema = log_schema(plant, law, states=False, disturbances=False, raw=tr.raw_names,
                         counters=tuple(tr.counters), seq=True)
     sch = Scheduler(sc.period, n_ticks=ticks, clock=MonotonicClock(), policy=OverrunPolicy(0, 0), speed=math.inf)

@@ -221,7 +221,7 @@ def _time_sampled_loop(run: Any, repeats: int) -> float:
     from smric_cli.sim.engine import choose_loop, sampled_tables
 
     plant, law, sensor, sc = run.plant, run.law, run.sensor, run.scenario
-    wtab, rtab, n_rows, h = sampled_tables(sc)
+    wtab, rtab, n_rows, h = sampled_tables(sc, law.preview)
     nx, nu = plant.n_states, len(plant.inputs)
     logs = (np.zeros((n_rows, nx)), np.zeros((n_rows, len(sensor.measurements))), np.zeros((n_rows, nu)),
             np.zeros((n_rows, nu)), np.zeros((n_rows, len(law.diagnostics))),

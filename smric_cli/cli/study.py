@@ -34,6 +34,7 @@ _SET = click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="O
 
 
 def _table_file(ctx: click.Context, param: click.Parameter, value: Path | None) -> Path | None:
+    """The ``--per-plant`` file, refused before any work unless it ends in .csv or .parquet."""
     if value is not None and value.suffix not in (".csv", ".parquet"):
         raise ConfigError(f"must end in .csv or .parquet, got {value.name!r}", "--per-plant")
     return value

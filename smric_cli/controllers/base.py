@@ -88,7 +88,7 @@ class ControlLaw:
     preview
         ``None``: ``ref`` is ``(r, r', r'')`` per output at the tick.  A number ``P >= 0`` [s]: after
         those, the same at ``t + P`` (in whole periods on a sampled loop;
-        :func:`smric_cli.signals.reference_table`), so that a feed-forward can start a move before it is due.
+        :func:`smric_cli.signals.tick_references`), so that a feed-forward can start a move before it is due.
     core
         The scalar cores.
     """

@@ -150,10 +150,11 @@ def _tail_ff(g: Record, ref: Vec, xc: Vec) -> tuple[float, float]:
     """The tail's reference feed-forward: its rotor-speed increment and the command that makes it.
 
     ``w_ff`` is the speed increment that adds the reference's torque ``I_psi sin(theta_ref) psi_ref''
-    + B_psi psi_ref'`` to the nominal hover torque (smooth: no measurement in it); the command
-    inverts the nominal lag on it, ``1/(T s+1)^2 -> 1/(T_cf s+1)^2``, on a virtual motor of its own
-    (states ``m2_ff``, ``omega2_ff``, driven by this command alone).  With ``T_cf = T_c`` the split
-    is exact superposition of the single lag compensation, i.e. the law without the split.
+    + B_psi psi_ref'`` to the nominal hover torque (smooth: no measurement in it), of the reference now;
+    the command inverts the nominal lag, ``1/(T s+1)^2 -> 1/(T_cf s+1)^2``, on the increment of the
+    reference ``preview`` s ahead (``ref``'s second block), on a virtual motor of its own (states
+    ``m2_ff``, ``omega2_ff``, driven by this command alone).  With ``T_cf = T_c`` and no preview the
+    split is exact superposition of the single lag compensation, i.e. the law without the split.
     """
     if (g.tcf2 == g.tc2 and g.preview == 0.0) or not g.lag_compensation:
         return 0.0, 0.0

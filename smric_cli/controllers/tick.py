@@ -77,7 +77,8 @@ class Controller:
         self.finite = True
 
     def step(self, t: float, dt: float, raw: np.ndarray, ref: np.ndarray) -> np.ndarray:
-        """One tick: ``raw`` readings and ``ref = (r, r', r'')`` flattened in, saturated ``u`` out.
+        """One tick: ``raw`` readings and ``ref = (r, r', r'')`` flattened in (then the same ``law.preview``
+        s ahead, for a law with a preview: :func:`smric_cli.signals.tick_references`), saturated ``u`` out.
 
         ``dt`` is the measured period since the previous tick (the law's states advance over it).
         A non-finite unsaturated input leaves :attr:`finite` False (the caller stops safely).

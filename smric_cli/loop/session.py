@@ -262,7 +262,7 @@ def prepare(run: Run, sections: Mapping[str, Any], transport_name: str, *, out: 
     from smric_cli.controllers.tick import Controller
     from smric_cli.logs.journal import JournalWriter, check_writable, estimate_bytes
     from smric_cli.logs.schema import log_schema, metadata
-    from smric_cli.signals import reference_table
+    from smric_cli.signals import tick_references
 
     origin = str(run.config.get("origin", "config"))
     if plot is not None:
@@ -311,7 +311,7 @@ def prepare(run: Run, sections: Mapping[str, Any], transport_name: str, *, out: 
                             params=plant.params, where=f"{origin}:safety")
         safety = Safety(cfg, sensor.measurements, period)
         # the simulation's reference table (same times, so lockstep runs match it bit for bit)
-        refs = reference_table(sc.references, np.arange(n_ticks) * ls.period, law.preview, period=ls.period)
+        refs = tick_references(sc.references, n_ticks, ls.period, law.preview)
         known_truth = cls.simulated
         log_plant = dataclasses.replace(plant, measurements=tuple(sensor.measurements))
         log_law = dataclasses.replace(law, states=tuple(ctl.states))

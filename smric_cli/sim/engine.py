@@ -13,7 +13,7 @@ from smric_plants.base import Plant
 from smric_cli.controllers.base import ControlLaw
 from smric_cli.errors import ConfigError
 from smric_cli.sensors import SensorModel, build_sensor
-from smric_cli.signals import Signal, reference_table, table
+from smric_cli.signals import Signal, preview_ticks, reference_table, table, tick_references
 from smric_cli import loopgen
 
 
@@ -140,11 +140,12 @@ def check_run_size(plant: Plant, law: ControlLaw, scenario: Scenario, sensor: Se
     logged = (plant.n_states + len(sensor.measurements) + 2 * len(plant.inputs) + len(law.diagnostics)
               + len(law.states) + len(sensor.states) + len(sensor.raw_names))
     check_table_size(8.0 * ((3 * n_steps + 1) * len(scenario.disturbances)
-                            + n_rows * (3 * len(scenario.references) + logged)),
+                            + n_rows * (law.ref_width(len(plant.outputs)) + logged)
+                            + preview_ticks(law.preview, scenario.period) * 3 * len(scenario.references)),
                      f"{scenario.duration:g} s at a period of {scenario.period:g} s and {scenario.substeps} substeps")
 
 
-def sampled_tables(scenario: Scenario, preview: float | None = None) -> tuple[np.ndarray, np.ndarray, int, float]:
+def sampled_tables(scenario: Scenario, preview: float | None) -> tuple[np.ndarray, np.ndarray, int, float]:
     """Disturbances at every RK4 stage and references at every tick, for the sampled loops.
 
     ``preview`` is the law's (:attr:`~smric_cli.controllers.base.ControlLaw.preview`).  Returns
@@ -152,16 +153,18 @@ def sampled_tables(scenario: Scenario, preview: float | None = None) -> tuple[np
     """
     n_rows = int(round(scenario.duration / scenario.period)) + 1
     n_steps = (n_rows - 1) * scenario.substeps
+    # the reference rows held: the table, and with a preview its second block and the n + s evaluated ticks
+    ref_rows = n_rows if preview is None else 3 * n_rows + preview_ticks(preview, scenario.period)
     check_table_size(8.0 * ((3 * n_steps + 1) * len(scenario.disturbances)
-                            + n_rows * 3 * len(scenario.references) * (1 if preview is None else 2)),
+                            + 3 * ref_rows * len(scenario.references)),
                      f"{scenario.duration:g} s at a period of {scenario.period:g} s and {scenario.substeps} substeps")
     h = scenario.period / scenario.substeps
     wtab = np.ascontiguousarray(table(scenario.disturbances, _stage_times(n_steps, h)))
-    rtab = reference_table(scenario.references, np.arange(n_rows) * scenario.period, preview, period=scenario.period)
+    rtab = tick_references(scenario.references, n_rows, scenario.period, preview)
     return wtab, rtab, n_rows, h
 
 
-def continuous_tables(scenario: Scenario, preview: float | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+def continuous_tables(scenario: Scenario, preview: float | None) -> tuple[np.ndarray, np.ndarray, int]:
     """Disturbances and references at every RK4 stage, for the continuous loops: ``(wtab, rtab, n_steps)``
     (``preview`` as for :func:`sampled_tables`)."""
     n_steps = int(round(scenario.duration / scenario.step))

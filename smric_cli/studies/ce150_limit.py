@@ -79,6 +79,8 @@ from smric_cli.kernels.jit import as_python, inline
 
 #: Default command step [s].
 STEP = 0.002
+#: Most command steps per transition (``(window + preview) / step``; the arrays are sized by it).
+MAX_STEPS = 100_000
 #: Default window after each transition's start [s].
 WINDOW = 4.0
 #: The bang-bang start: full towards the target until this share of the rise, full back until the second.
@@ -258,6 +260,10 @@ def transitions(cfg: Mapping[str, Any], preview: float = 0.0, window: float = WI
     if step > ref.rise / 10:
         raise ConfigError(f"must resolve the {ref.rise} s transition: at most {ref.rise / 10:g} s, got {step}",
                           "--step")
+    if (window + preview) / step > MAX_STEPS:  # each transition's arrays are sized by it
+        raise ConfigError(f"gives {(window + preview) / step:.3g} command steps per transition, more than "
+                          f"{MAX_STEPS:g}: at least {(window + preview) / MAX_STEPS:g} s", "--step")
+
     half = 0.5 * ref.period
     if preview > half - ref.rise:
         raise ConfigError(f"must leave the previous transition at rest: at most {half - ref.rise:g} s "
@@ -485,6 +491,7 @@ class LimitResult:
 
     @property
     def n_fail(self) -> int:
+        """How many plants have a bound at or above the limit."""
         return int(self.fails.sum())
 
     def rows(self) -> list[dict[str, Any]]:
@@ -541,6 +548,10 @@ def limit(cfg: Mapping[str, Any], seeds: Sequence[int], preview: float = 0.0, st
     run = build_run(dict(cfg), "study")
     names = tuple(run.plant.params)
     P = plant_params(run, seeds, cfg)
+    vc = P[:, names.index("v_coulomb")]
+    if not (vc > 0).all():  # the kernel's Coulomb ramp (and its derivative) divide by it
+        raise ConfigError(f"the limit study needs a Coulomb ramp > 0 on every plant (the model's sgn has no "
+                          f"gradient), got {float(vc.min())}", "monte_carlo.ranges.v_coulomb")
     lim = float(bar_criterion(cfg).rms_max["psi"])
     tasks = [(s, {k: float(v) for k, v in zip(names, P[i])}, trs, float(step), duration, onset)
              for i, s in enumerate(seeds)]
