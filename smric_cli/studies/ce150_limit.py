@@ -76,6 +76,7 @@ import numpy as np
 
 from smric_cli.errors import ConfigError
 from smric_cli.kernels.jit import as_python, inline
+from smric_plants.ce150.dynamics import coulomb, rotor_torque
 
 #: Default command step [s].
 STEP = 0.002
@@ -145,8 +146,8 @@ def cost_grad(u: np.ndarray, r: np.ndarray, q: np.ndarray, h: float, a2: float, 
     for k in range(n):
         w = W[k]
         v = V[k]
-        tau = a2 * w * abs(w) + b2 * w
-        fr = B * v + C * max(-1.0, min(1.0, v / vc))
+        tau = rotor_torque(w, a2, b2)  # the plant's own characteristic and friction (the adjoint below
+        fr = B * v + C * coulomb(v, vc)  # differentiates them by hand: 2 a |w| + b, and B + C / vc on the ramp)
         V[k + 1] = v + h * (tau - fr - tau_r) / aps
         D[k + 1] = D[k] + (h * V[k + 1] - (r[k + 1] - r[k]))
         W[k + 1] = u[k] + (w - u[k]) * e + (M[k] - u[k]) * c * e
