@@ -36,7 +36,7 @@ from smric_cli.controllers.base import ControlLaw, ControllerSpec
 from smric_cli.errors import ConfigError, UnknownNameError
 from smric_cli.sensors import SensorModel, build_sensor
 from smric_cli.signals import parse_signal
-from smric_cli.sim.engine import Scenario
+from smric_cli.sim.engine import Scenario, check_table_size
 from smric_cli.validate import number, whole
 
 _SECTIONS: dict[str, set[str] | None] = {
@@ -310,9 +310,12 @@ def build_run(cfg: dict[str, Any], origin: str, controller: str | None = None) -
     report = {k: number(v, f"{origin}:report.{k}") for k, v in cfg.get("report", {}).items()}
     scenario = Scenario(duration=duration, period=period, substeps=substeps, disturbances=dist,
                         references=refs, x0=x0a, params=params)
-    if law.preview is not None and law.preview > duration:  # its table would hold more than the run
-        raise ConfigError(f"a reference preview of {law.preview:g} s is longer than the run ({duration:g} s, "
-                          "sim.duration); it must be at most that", f"{origin}:controllers.{name}.gains.preview")
+    if law.preview is not None:  # the rows evaluated ahead are sized by it: refused here, naming it, if absurd
+        from smric_cli.signals import preview_ticks
+
+        check_table_size(8.0 * 3 * len(refs) * preview_ticks(law.preview, period),
+                         f"a reference preview of {law.preview:g} s", f"{origin}:controllers.{name}.gains.preview",
+                         "a preview of a few seconds is plenty for any reference")
     seed = whole(cfg.get("seed", 0), f"{origin}:seed")
     sensor_cfg = cfg.get("sensor")
     if isinstance(sensor_cfg, dict) and "seed" not in sensor_cfg:

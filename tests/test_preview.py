@@ -100,12 +100,14 @@ def test_only_the_tail_feed_forward_reads_the_reference_ahead(th: float, psd: fl
     assert u_a[1] - d_a[7] == pytest.approx(u_n[1] - d_n[7], rel=1e-12, abs=1e-12)
 
 
-def test_a_negative_preview_or_one_longer_than_the_run_is_refused_naming_the_key() -> None:
+def test_a_negative_or_an_absurd_preview_is_refused_naming_the_key() -> None:
     with pytest.raises(ConfigError, match="controllers.smric.gains.preview"):
         _law(preview=-0.1)
-    cfg, _ = st.study_config("ce150", ["sim.duration=2.0", "controllers.smric.gains.preview=1e7"])
-    with pytest.raises(ConfigError, match="controllers.smric.gains.preview.*longer than the run"):
+    cfg, _ = st.study_config("ce150", ["sim.duration=2.0", "controllers.smric.gains.preview=1e9"])
+    with pytest.raises(ConfigError, match="controllers.smric.gains.preview.*GiB"):
         build_run(cfg, "test")
+    cfg, _ = st.study_config("ce150", ["sim.duration=0.01"])  # a run shorter than the preview is fine
+    assert build_run(cfg, "test").law.preview == 0.1
 
 
 def test_the_preview_follows_a_slow_tail_that_the_law_without_it_loses() -> None:

@@ -114,7 +114,8 @@ def _stage_times(n_steps: int, h: float) -> np.ndarray:
 TABLE_LIMIT = 8 * 2 ** 30
 
 
-def check_table_size(n_bytes: float, what: str, where: str = "sim.duration") -> None:
+def check_table_size(n_bytes: float, what: str, where: str = "sim.duration",
+                     advice: str = "shorten the run, lengthen the controller period or use fewer substeps") -> None:
     """Refuse, before anything is allocated, a run whose tables would not fit in memory.
 
     Raises
@@ -129,7 +130,7 @@ def check_table_size(n_bytes: float, what: str, where: str = "sim.duration") -> 
     limit = min(TABLE_LIMIT, phys // 2)
     if n_bytes > limit:
         raise ConfigError(f"{what} would need {n_bytes / 2 ** 30:.1f} GiB of tables (limit {limit / 2 ** 30:.1f} GiB); "
-                          "shorten the run, lengthen the controller period or use fewer substeps", where)
+                          f"{advice}", where)
 
 
 def check_run_size(plant: Plant, law: ControlLaw, scenario: Scenario, sensor: SensorModel | None = None) -> None:
