@@ -314,18 +314,19 @@ def reference_table(signals: Sequence[Signal], times: np.ndarray, preview: float
     """
     if preview is None:
         return np.ascontiguousarray(table(signals, times, orders=3))
+    ahead = times + _checked(preview)
+    return np.ascontiguousarray(np.hstack([table(signals, times, orders=3), table(signals, ahead, orders=3)]))
+
+
+def _checked(preview: float) -> float:
     if not (math.isfinite(preview) and preview >= 0):
         raise ValueError(f"a preview is a number of seconds >= 0, got {preview}")
-    return np.ascontiguousarray(np.hstack([table(signals, times, orders=3), table(signals, times + preview, orders=3)]))
+    return preview
 
 
 def preview_ticks(preview: float | None, period: float) -> int:
     """A preview in whole periods, ``round(preview / period)`` (0 without one)."""
-    if preview is None:
-        return 0
-    if not (math.isfinite(preview) and preview >= 0):
-        raise ValueError(f"a preview is a number of seconds >= 0, got {preview}")
-    return int(round(preview / period))
+    return 0 if preview is None else int(round(_checked(preview) / period))
 
 
 def tick_references(signals: Sequence[Signal], n_ticks: int, period: float, preview: float | None = None) -> np.ndarray:

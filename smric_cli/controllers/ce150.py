@@ -158,18 +158,20 @@ def _tail_ff(g: Record, ref: Vec, xc: Vec) -> tuple[float, float]:
     """
     if (g.tcf2 == g.tc2 and g.preview == 0.0) or not g.lag_compensation:
         return 0.0, 0.0
-    wff = _tail_ff_speed(g.n, ref[0], ref[3], ref[5])
-    wfp = _tail_ff_speed(g.n, ref[6], ref[9], ref[11])  # the reference `preview` s ahead (ref's second block)
+    n = g.n
+    hold = n.K_r * hover_inputs(math.pi / 2, n)[0]  # the nominal hover's tail torque, and its speed: once a tick
+    w_hold = rotor_inverse(hold, n.a2, n.b2)
+    wff = _tail_ff_speed(n, hold, w_hold, ref[0], ref[3], ref[5])
+    wfp = _tail_ff_speed(n, hold, w_hold, ref[6], ref[9], ref[11])  # the reference `preview` s ahead
     return wff, _lag_command(wfp, xc[11], xc[12], g.t2d, g.tcf2, True)
 
 
 @inline
-def _tail_ff_speed(n: Params, theta_r: float, psi_r_d: float, psi_r_dd: float) -> float:
-    """The tail-speed increment about the nominal hover that adds the reference's own azimuth torque
-    ``I_psi sin(theta_r) psi_r'' + B_psi psi_r'`` (nominal model)."""
-    hold = n.K_r * hover_inputs(math.pi / 2, n)[0]
+def _tail_ff_speed(n: Params, hold: float, w_hold: float, theta_r: float, psi_r_d: float, psi_r_dd: float) -> float:
+    """The tail-speed increment about the nominal hover (torque ``hold``, speed ``w_hold``) that adds the
+    reference's own azimuth torque ``I_psi sin(theta_r) psi_r'' + B_psi psi_r'`` (nominal model)."""
     tff = n.I_psi * max(math.sin(theta_r), SIN_FLOOR) * psi_r_dd + n.B_psi * psi_r_d
-    return rotor_inverse(hold + tff, n.a2, n.b2) - rotor_inverse(hold, n.a2, n.b2)
+    return rotor_inverse(hold + tff, n.a2, n.b2) - w_hold
 
 
 @inline

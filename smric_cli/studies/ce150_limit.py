@@ -76,7 +76,12 @@ import numpy as np
 
 from smric_cli.errors import ConfigError
 from smric_cli.kernels.jit import as_python, inline
-from smric_plants.ce150.dynamics import coulomb, rotor_torque
+from smric_cli.signals import Signal
+from smric_cli.validate import number
+from smric_plants.ce150.dynamics import coulomb, hover_inputs, rotor_torque
+from smric_plants.ce150.params import Params
+
+_hover = as_python(hover_inputs)  # called from Python per transition: no compile for it
 
 #: Default command step [s].
 STEP = 0.002
@@ -200,6 +205,8 @@ class Transition:
         The ballast is reversed on odd plant seeds.
     onset
         Error before this time [s] does not count.
+    reference
+        The azimuth reference itself (a ``smooth_square``): its values over the window are the move.
     """
 
     start: float
@@ -212,13 +219,7 @@ class Transition:
     w_g: float
     alternate: bool
     onset: float
-
-
-def _positive(value: float, option: str, strict: bool = True) -> float:
-    v = float(value)
-    if not math.isfinite(v) or (v <= 0 if strict else v < 0):
-        raise ConfigError(f"must be a number {'>' if strict else '>='} 0, got {value}", option)
-    return v
+    reference: Signal
 
 
 def transitions(cfg: Mapping[str, Any], preview: float = 0.0, window: float = WINDOW,
@@ -244,9 +245,9 @@ def transitions(cfg: Mapping[str, Any], preview: float = 0.0, window: float = WI
 
     from smric_plants.ce150.dynamics import SIN_FLOOR
 
-    preview = _positive(preview, "--preview", strict=False)
-    window = _positive(window, "--window")
-    step = _positive(step, "--step")
+    preview = number(preview, "--preview", nonneg=True)
+    window = number(window, "--window", positive=True)
+    step = number(step, "--step", positive=True)
     run = build_run(dict(cfg), "study")
     plant = run.plant
     if plant.name != "ce150":
@@ -288,7 +289,7 @@ def transitions(cfg: Mapping[str, Any], preview: float = 0.0, window: float = WI
         at = np.array([t])
         out.append(Transition(start=t, a=float(a), b=float(b), rise=float(ref.rise), t0=t - preview, t1=float(t1),
                               sin_theta=max(math.sin(float(theta(at)[0])), SIN_FLOOR), w_g=float(w_g(at)[0]),
-                              alternate="w_g" in crit.alternate, onset=crit.onset))
+                              alternate="w_g" in crit.alternate, onset=crit.onset, reference=ref))
     return tuple(out), float(sc.duration), float(crit.onset)
 
 
@@ -332,21 +333,17 @@ def problem(p: Mapping[str, float], tr: Transition, h: float, ballast_sign: floa
 
     ``ballast_sign`` is -1 on an odd plant seed when the bar alternates the ballast.
     """
-    from smric_plants.ce150.dynamics import rotor_inverse
-
-    inv = as_python(rotor_inverse)
     n = max(1, int(round((tr.t1 - tr.t0) / h)))
     t = tr.t0 + np.arange(n + 1) * h
-    tau = np.clip((t - tr.start) / tr.rise, 0.0, 1.0)
-    r = tr.a + (tr.b - tr.a) * (tau ** 3 * (10.0 - 15.0 * tau + 6.0 * tau * tau))
+    r = np.asarray(tr.reference(t), dtype=np.float64)  # the move itself: the window holds no other
     q = np.full(n + 1, h)
     q[0] = q[-1] = 0.5 * h
     q[t < tr.onset - 1e-9 * h] = 0.0
     s = tr.sin_theta
     wg = tr.w_g * ballast_sign
-    w1 = inv(p["tau_g"] * (1.0 + wg) * s, p["a1"], p["b1"])
+    # the plant's hover at this elevation and ballast (gravity tau_g (1 + w_g) sin theta, folded into tau_g)
+    w1, w2h = _hover(math.pi / 2, Params(**{**p, "tau_g": p["tau_g"] * (1.0 + wg) * s}))
     tau_r = p["K_r"] * w1
-    w2h = inv(tau_r, p["a2"], p["b2"])
     args = (r, q, float(h), p["a2"], p["b2"], p["B_psi"], p["C_psi"], p["v_coulomb"], p["T2"], float(tau_r),
             p["I_psi"] * s, float(w2h), float(w2h), tr.a)
     return Problem(n=n, h=float(h), t=t, r=r, q=q, args=tuple(float(a) if isinstance(a, (int, float)) else a
